@@ -1,0 +1,19 @@
+//! `sim-world`: socioform's stand-in for the robots.
+//!
+//! The library holds the deterministic in-process simulator and what scores and
+//! shows a run; the binary wraps it in a CLI.
+//!
+//! - [`world`]: `World::step(dt)` over plain data, every robot running
+//!   `socioform_core::control::step`, the same function the `agent` runs.
+//! - [`grid`]: the spatial grid that finds nearby robots in O(1).
+//! - [`metrics`]: separations, clearances, overlaps, goals, formation error → `report.json`.
+//! - [`run`]: a scenario run to its end, with `trajectories.csv`, `report.json`, `trajectories.png`.
+//! - [`plot`]: the plots.
+//! - [`bench`]: the hall benchmark (`sim-world bench`).
+
+pub mod bench;
+pub mod grid;
+pub mod metrics;
+pub mod plot;
+pub mod run;
+pub mod world;

@@ -1,0 +1,214 @@
+//! Running a scenario in one process to its end, and writing its outputs:
+//! `trajectories.csv`, `report.json` and `trajectories.png`.
+
+use std::fs::{self, File};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use socioform_core::scenario::Scenario;
+
+use crate::metrics::{Recorder, Report};
+use crate::plot::{self, Track, TrajectoryPlot};
+use crate::world::World;
+
+/// Header of `trajectories.csv`.
+pub const CSV_HEADER: &str = "t,id,x,y,theta";
+
+/// Streams trajectory samples to a CSV file, flushed once per simulated second so a
+/// crash loses at most the last second.
+pub struct TrajectoryWriter {
+    out: BufWriter<File>,
+    last_flush_t: f64,
+}
+
+impl TrajectoryWriter {
+    pub fn create(path: &Path) -> anyhow::Result<Self> {
+        let f = File::create(path).with_context(|| format!("create {}", path.display()))?;
+        let mut out = BufWriter::new(f);
+        writeln!(out, "{CSV_HEADER}")?;
+        Ok(TrajectoryWriter {
+            out,
+            last_flush_t: 0.0,
+        })
+    }
+
+    pub fn sample(&mut self, world: &World) -> anyhow::Result<()> {
+        for r in &world.robots {
+            writeln!(
+                self.out,
+                "{:.3},{},{:.5},{:.5},{:.5}",
+                world.t, r.id, r.pose.x, r.pose.y, r.pose.theta
+            )?;
+        }
+        if world.t - self.last_flush_t >= 1.0 {
+            self.out.flush()?;
+            self.last_flush_t = world.t;
+        }
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        self.out.flush()?;
+        self.out.get_ref().sync_all()?;
+        Ok(())
+    }
+}
+
+/// Writes `value` as pretty JSON to `path` through a temporary file and a rename,
+/// so a reader never sees half a file.
+pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(value)?;
+    fs::write(&tmp, text + "\n").with_context(|| format!("write {}", tmp.display()))?;
+    fs::rename(&tmp, path).with_context(|| format!("rename to {}", path.display()))?;
+    Ok(())
+}
+
+/// Options of one in-process run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub out: PathBuf,
+    /// Show a progress bar (on a terminal).
+    pub progress: bool,
+    /// Draw the plot.
+    pub plot: bool,
+}
+
+/// The samples kept in memory for the plot: (t, x, y, theta) per robot.
+type Samples = Vec<Vec<(f64, f64, f64, f64)>>;
+
+/// Runs `scenario` to its end and writes the outputs into `opts.out`.
+pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
+    fs::create_dir_all(&opts.out).with_context(|| format!("create {}", opts.out.display()))?;
+    let mut world = World::new(scenario);
+    let mut recorder = Recorder::new(&world);
+    let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
+    let dt = world.scenario.dt;
+    let steps = (world.scenario.duration / dt).ceil() as u64;
+    let sample_every = ((world.scenario.sample_period / dt).round() as u64).max(1);
+    let paths_end = world.scenario.paths_end();
+    let settle = world.scenario.settle_time;
+    let mut samples: Samples = vec![Vec::new(); world.robots.len()];
+    let keep = |world: &World, samples: &mut Samples| {
+        for (k, r) in world.robots.iter().enumerate() {
+            samples[k].push((world.t, r.pose.x, r.pose.y, r.pose.theta));
+        }
+    };
+    csv.sample(&world)?;
+    keep(&world, &mut samples);
+    let bar = opts.progress.then(|| {
+        let b = indicatif::ProgressBar::new(steps);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} {msg} [{bar:40}] {pos}/{len} steps ({eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_message(world.scenario.name.clone());
+        b
+    });
+    for k in 1..=steps {
+        world.step(dt);
+        let sample = k % sample_every == 0;
+        recorder.observe(&world, sample);
+        if sample {
+            csv.sample(&world)?;
+            keep(&world, &mut samples);
+        }
+        if let Some(b) = &bar {
+            if k % 64 == 0 {
+                b.set_position(k);
+            }
+        }
+        if settle > 0.0 && world.t + 1e-9 >= paths_end && recorder.all_settled(world.t, settle) {
+            break;
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    csv.sample(&world)?;
+    csv.finish()?;
+    let report = recorder.report(&world, "in-process", "exact");
+    write_json_atomic(&opts.out.join("report.json"), &report)?;
+    if opts.plot {
+        let p = trajectory_plot(&world, &samples);
+        plot::trajectories_png(&p, &opts.out.join("trajectories.png"))
+            .context("draw trajectories.png")?;
+    }
+    Ok(report)
+}
+
+/// The trajectory plot of a finished world.
+pub fn trajectory_plot(world: &World, samples: &[Vec<(f64, f64, f64, f64)>]) -> TrajectoryPlot {
+    let s = &world.scenario;
+    let tracks = world
+        .robots
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let g = &s.groups[s.robots[i].group];
+            let label = if g.members.len() > 1 {
+                format!("R{} ({})", r.id, g.name)
+            } else {
+                format!("R{}", r.id)
+            };
+            let goal = s.goal(i);
+            Track {
+                id: r.id,
+                label,
+                samples: samples[i].clone(),
+                goal: (goal.x, goal.y),
+            }
+        })
+        .collect();
+    let end = world.t;
+    let snapshot_times = (0..5)
+        .map(|k| (end * k as f64 / 4.0 * 0.999).max(0.0))
+        .collect();
+    TrajectoryPlot {
+        title: format!("{} — {} preset", s.name, s.preset),
+        tracks,
+        obstacles: world.shapes().to_vec(),
+        body_radius: s.params.body_radius,
+        obstacle_safe_distance: s.params.obstacle_safe_distance,
+        snapshot_times,
+    }
+}
+
+/// One human-readable summary of a report, a few lines.
+pub fn summary(r: &Report) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "{}: {} robots, {:.1} s simulated ({}, {} preset)\n",
+        r.scenario, r.robots_count, r.simulated_s, r.mode, r.preset
+    ));
+    if let Some(m) = &r.min_robot_distance {
+        s.push_str(&format!(
+            "  closest robots: R{}–R{} at {:.3} m (t = {:.1} s)\n",
+            m.pair[0], m.pair[1], m.value_m, m.t_s
+        ));
+    }
+    if let Some(c) = &r.min_obstacle_clearance {
+        s.push_str(&format!(
+            "  closest to an obstacle: R{} to #{}: body clearance {:.3} m, centre distance {:.3} m (t = {:.1} s)\n",
+            c.robot, c.obstacle, c.value_m, c.centre_distance_m, c.t_s
+        ));
+    }
+    s.push_str(&format!(
+        "  body overlaps: {} (robot–robot {}, robot–obstacle {})\n",
+        r.body_overlaps.total, r.body_overlaps.robot_robot, r.body_overlaps.robot_obstacle
+    ));
+    s.push_str(&format!(
+        "  goals reached: {}/{}\n",
+        r.reached, r.robots_count
+    ));
+    for g in r.groups.iter().filter(|g| g.members.len() > 1) {
+        s.push_str(&format!(
+            "  formation {}: final RMS {:.3} m, largest {:.3} m\n",
+            g.name, g.formation_rms_final_m, g.formation_rms_max_m
+        ));
+    }
+    s
+}

@@ -1,0 +1,204 @@
+//! One robot's control step: eq. 9 (consensus tracking plus social-force avoidance)
+//! with this project's answers to the bare model's failures, the safety layer, and
+//! the walking model. This is the one function both the `agent` process and the
+//! in-process simulator run.
+//!
+//! The answers to the known failures of the bare model (SPEC §2):
+//! - **Head-on lock.** Two robots walking straight at each other feel pushes that
+//!   are exactly opposite to their motion, so they slow down face to face and stop.
+//!   Each robot turns part of the push it feels from a robot it walks toward into a
+//!   sideways step (the *sidestep*), to the side the encounter already leans to, or
+//!   to its right when it leans to neither, as pedestrians do. Both walkers move to
+//!   their own right, so they pass each other.
+//! - **An obstacle dead ahead.** When the attraction points into an obstacle the
+//!   radial push balances it on the line through the centre (a local minimum). Part
+//!   of the push is turned along the obstacle's surface (the *detour*), to the side
+//!   the attraction already leans to, or to the right.
+//! - **Oscillation near walls.** The pushes fade smoothly to zero at the edge of the
+//!   safety region (no jump in the command), and the robot turns at a bounded rate,
+//!   so a robot walking along a wall settles at a distance instead of bouncing.
+//! - **Pushed through a thin wall.** The safety layer (`safety`) limits every step
+//!   to the half-plane in front of each nearby obstacle, so no step, however long,
+//!   crosses a wall, and bodies never come within the safety margin.
+//!
+//! The sidestep and the detour are turned pushes, not gradients: each is
+//! perpendicular to its radial force and proportional to it, so it vanishes where the
+//! force does and never pushes a robot toward what it avoids.
+
+use crate::consensus::{consensus_term, NeighbourError};
+use crate::geometry::{clamp_norm, perp_left, perp_right, Pose, Vec2};
+use crate::params::Params;
+use crate::safety::{self, Constraint};
+use crate::social_force::{fov_weight, obstacle_force, robot_force, Obstacle};
+use crate::virtual_structure::Reference;
+use crate::walking::{plan_step, StepCommand};
+
+/// Another robot as this one sees it, for avoidance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OtherRobot {
+    pub position: Vec2,
+    pub velocity: Vec2,
+    /// How much larger than a body to treat it (m): how far it may have walked
+    /// since its pose was seen, for a pose that is not fresh. 0 when fresh.
+    pub inflation: f64,
+}
+
+/// Everything one control step needs.
+#[derive(Debug, Clone, Copy)]
+pub struct Inputs<'a> {
+    pub pose: Pose,
+    pub reference: Reference,
+    /// The neighbours of the communication graph that are heard.
+    pub neighbours: &'a [NeighbourError],
+    /// Other robots near enough to matter (any order).
+    pub others: &'a [OtherRobot],
+    pub obstacles: &'a [Obstacle],
+}
+
+/// What one control step decided, with its parts for logs and tools.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    pub command: StepCommand,
+    /// r_i − r_i^d, the robot's information state.
+    pub error: Vec2,
+    /// u_i^ca (eq. 8).
+    pub consensus: Vec2,
+    /// Σ_o F_io with the detours.
+    pub obstacle_push: Vec2,
+    /// Σ_j F_ij with the sidesteps.
+    pub robot_push: Vec2,
+    /// u_i (eq. 9) after the safety layer, the velocity the step follows.
+    pub desired: Vec2,
+    /// True if the safety layer changed the step.
+    pub safety_active: bool,
+}
+
+/// Smooth sign with a linear zone of ±0.1, so that the chosen side never jumps.
+fn soft_sign(s: f64) -> f64 {
+    (s / 0.1).clamp(-1.0, 1.0)
+}
+
+/// A push perpendicular to `n` (unit, from the source toward the robot) for a
+/// robot whose approach velocity is `approach` and whose heading is `heading`:
+/// magnitude `gain · |force| · head-on-ness`, on the side the approach leans to,
+/// biased to the robot's right.
+fn turned_push(force: Vec2, n: Vec2, approach: Vec2, heading: Vec2, gain: f64, bias: f64) -> Vec2 {
+    let speed = approach.norm();
+    if gain == 0.0 || speed < 1e-9 {
+        return Vec2::zeros();
+    }
+    let a = approach / speed;
+    let head_on = -a.dot(&n);
+    if head_on <= 0.0 {
+        return Vec2::zeros();
+    }
+    let t = perp_left(n);
+    let side = soft_sign(a.dot(&t) + bias * perp_right(heading).dot(&t));
+    t * (gain * force.norm() * head_on * side)
+}
+
+/// The control step of eq. 9 for one robot.
+pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
+    let pose = inputs.pose;
+    let stand = Output {
+        command: StepCommand::stand(p.step_period),
+        error: Vec2::zeros(),
+        consensus: Vec2::zeros(),
+        obstacle_push: Vec2::zeros(),
+        robot_push: Vec2::zeros(),
+        desired: Vec2::zeros(),
+        safety_active: false,
+    };
+    let r = pose.position();
+    let rd = inputs.reference;
+    let finite = |v: Vec2| v.x.is_finite() && v.y.is_finite();
+    if !pose.is_finite() || !finite(rd.position) || !finite(rd.velocity) {
+        return stand;
+    }
+    let heading = pose.heading();
+    let error = r - rd.position;
+    let consensus = consensus_term(p.alpha, rd.velocity, error, inputs.neighbours);
+    let radius = p.body_radius;
+    let cos_phi = p.fov_cos();
+    let lookahead = p.step_period;
+    let reach = p.max_step_forward * 2.0;
+
+    let mut constraints: Vec<Constraint> = Vec::with_capacity(8);
+    let mut obstacle_push = Vec2::zeros();
+    for o in inputs.obstacles {
+        if !o.is_finite() {
+            continue;
+        }
+        let Some((d, n)) = o.distance_and_normal(r) else {
+            continue;
+        };
+        if d < p.obstacle_safe_distance {
+            let f =
+                obstacle_force(p, o, r) * fov_weight(heading, -n, cos_phi, p.fov_outside_weight);
+            obstacle_push += f + turned_push(
+                f,
+                n,
+                consensus,
+                heading,
+                p.obstacle_detour_gain,
+                p.side_bias,
+            );
+        }
+        if d - radius < reach + p.safety_margin + 1.0 {
+            constraints.push(Constraint::new(n, d - radius - p.safety_margin));
+        }
+    }
+
+    let mut robot_push = Vec2::zeros();
+    let range = p.interaction_radius();
+    for other in inputs.others {
+        if !finite(other.position) || !finite(other.velocity) || !other.inflation.is_finite() {
+            continue;
+        }
+        let rij = r - other.position;
+        let dist = rij.norm();
+        if dist < 1e-9 {
+            // Same centre: nothing defines a direction; the safety layer below
+            // cannot either, so stand rather than guess.
+            return Output {
+                error,
+                consensus,
+                ..stand
+            };
+        }
+        let inflation = other.inflation.max(0.0);
+        if dist - inflation > range {
+            continue;
+        }
+        let n = rij / dist;
+        let eff = rij * ((dist - inflation).max(1e-3) / dist);
+        let y = clamp_norm(other.velocity * p.step_period, p.max_step_forward);
+        let f = robot_force(p, eff, y) * fov_weight(heading, -rij, cos_phi, p.fov_outside_weight);
+        robot_push += f + turned_push(
+            f,
+            n,
+            consensus - other.velocity,
+            heading,
+            p.robot_sidestep_gain,
+            p.side_bias,
+        );
+        let gap = dist - inflation - 2.0 * radius - p.safety_margin;
+        constraints.push(Constraint::new(n, 0.5 * gap));
+    }
+
+    let u = consensus + obstacle_push + robot_push;
+    let delta = u * lookahead;
+    let safe = safety::filter(delta, &constraints);
+    let safety_active = (safe - delta).norm() > 1e-12;
+    let desired = safe / lookahead;
+    let command = plan_step(p, &pose, desired);
+    Output {
+        command,
+        error,
+        consensus,
+        obstacle_push,
+        robot_push,
+        desired,
+        safety_active,
+    }
+}

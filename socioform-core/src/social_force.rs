@@ -1,0 +1,231 @@
+//! The repulsive part of the social force model (paper eq. 4–6, SPEC §2).
+//!
+//! Each force is the exact negative gradient of a potential. Both potentials are
+//! zero outside the safety region and faded at its edge by subtracting their tangent
+//! there: for a potential P(d) and a cut-off d_s, the faded potential is
+//! `P(d) − P(d_s) − P'(d_s)(d − d_s)` inside and 0 outside. It is C¹ across the
+//! boundary, so the force is continuous (zero at the edge) and stays an exact
+//! gradient. The field-of-view weight multiplies the force; it is constant where
+//! the gradient is taken.
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::{closest_point_on_segment, Vec2};
+use crate::params::Params;
+
+/// A static obstacle on the floor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Obstacle {
+    /// A round body (a pillar, a box seen from above).
+    Circle { center: Vec2, radius: f64 },
+    /// A wall segment from `a` to `b`, of zero thickness.
+    Wall { a: Vec2, b: Vec2 },
+}
+
+impl Obstacle {
+    /// Surface distance from `p` to the obstacle and the unit normal pointing from
+    /// the obstacle to `p`. The distance is negative inside a circle. `None` where
+    /// the normal is undefined (p at the centre or on the wall line).
+    pub fn distance_and_normal(&self, p: Vec2) -> Option<(f64, Vec2)> {
+        match *self {
+            Obstacle::Circle { center, radius } => {
+                let d = p - center;
+                let n = d.norm();
+                (n > 1e-12).then(|| (n - radius, d / n))
+            }
+            Obstacle::Wall { a, b } => {
+                let q = closest_point_on_segment(p, a, b);
+                let d = p - q;
+                let n = d.norm();
+                (n > 1e-12).then(|| (n, d / n))
+            }
+        }
+    }
+
+    pub fn is_finite(&self) -> bool {
+        match self {
+            Obstacle::Circle { center, radius } => {
+                center.x.is_finite() && center.y.is_finite() && radius.is_finite()
+            }
+            Obstacle::Wall { a, b } => {
+                a.x.is_finite() && a.y.is_finite() && b.x.is_finite() && b.y.is_finite()
+            }
+        }
+    }
+}
+
+/// Field-of-view weight w(e, f) of eq. 6: 1 if the source direction `f` (from the
+/// robot toward the source) lies within φ of the walking direction `e`, else c.
+pub fn fov_weight(e: Vec2, f: Vec2, cos_phi: f64, outside: f64) -> f64 {
+    if e.dot(&f) >= f.norm() * cos_phi {
+        1.0
+    } else {
+        outside
+    }
+}
+
+/// Faded exponential potential `A·σ·exp(−x/σ)` cut off at `x_s` (see the module
+/// text), and its derivative with respect to x. `x` below zero is treated as zero
+/// for the exponential so that nothing overflows inside a body.
+fn faded_exponential(x: f64, strength: f64, range: f64, cutoff: f64) -> (f64, f64) {
+    if x >= cutoff {
+        return (0.0, 0.0);
+    }
+    let xc = x.max(-range);
+    let e = (-xc / range).exp();
+    let es = (-cutoff / range).exp();
+    let p = strength * range * (e - es) + strength * es * (x - cutoff);
+    let dp = -strength * (e - es);
+    (p, dp)
+}
+
+/// Obstacle potential (eq. 5, faded) at surface distance `d`: its gradient in d is
+/// `−C_s (exp(−d/B) − exp(−R_safe/B))`.
+pub fn obstacle_potential(params: &Params, d: f64) -> f64 {
+    faded_exponential(
+        d,
+        params.obstacle_strength,
+        params.obstacle_range,
+        params.obstacle_safe_distance,
+    )
+    .0
+}
+
+/// Obstacle force on a robot at `p` (eq. 5 without the field-of-view weight):
+/// `C_s (exp(−d/B) − exp(−R_safe/B)) n` while `d < R_safe`.
+pub fn obstacle_force(params: &Params, obstacle: &Obstacle, p: Vec2) -> Vec2 {
+    match obstacle.distance_and_normal(p) {
+        Some((d, n)) => {
+            let (_, dp) = faded_exponential(
+                d,
+                params.obstacle_strength,
+                params.obstacle_range,
+                params.obstacle_safe_distance,
+            );
+            n * (-dp)
+        }
+        None => Vec2::zeros(),
+    }
+}
+
+/// Semi-minor axis b of Helbing & Molnár's elliptical potential for r_ij and the
+/// other robot's step y_j, and its gradient with respect to r_ij.
+pub fn ellipse_b(r: Vec2, y: Vec2) -> Option<(f64, Vec2)> {
+    let nr = r.norm();
+    let ry = r - y;
+    let nry = ry.norm();
+    if nr < 1e-9 || nry < 1e-9 {
+        return None;
+    }
+    let s = nr + nry;
+    let inner = s * s - y.norm_squared();
+    if inner <= 1e-18 {
+        return None;
+    }
+    let b = 0.5 * inner.sqrt();
+    let grad = (r / nr + ry / nry) * (s / (4.0 * b));
+    Some((b, grad))
+}
+
+/// Robot–robot potential V(b) = C_d exp(−b/σ), faded at b_s = 2R + gap.
+pub fn robot_potential(params: &Params, r: Vec2, y: Vec2) -> f64 {
+    match ellipse_b(r, y) {
+        Some((b, _)) => {
+            faded_exponential(
+                b,
+                params.robot_strength / params.robot_range,
+                params.robot_range,
+                params.robot_cutoff(),
+            )
+            .0
+        }
+        None => 0.0,
+    }
+}
+
+/// Robot–robot force on i from j (eq. 4 without the field-of-view weight) for
+/// r_ij = r_i − r_j and j's step y_j = s_j e_j: `−∇_{r_ij} V(b)`.
+pub fn robot_force(params: &Params, r: Vec2, y: Vec2) -> Vec2 {
+    match ellipse_b(r, y) {
+        Some((b, grad)) => {
+            let (_, dv) = faded_exponential(
+                b,
+                params.robot_strength / params.robot_range,
+                params.robot_range,
+                params.robot_cutoff(),
+            );
+            grad * (-dv)
+        }
+        None => {
+            // Centres coincide (or the ellipse degenerates): push along −y_j, away
+            // from where j steps, or along +x if j stands; finite either way.
+            let dir = if y.norm() > 1e-9 {
+                -y.normalize()
+            } else {
+                Vec2::new(1.0, 0.0)
+            };
+            dir * (params.robot_strength / params.robot_range)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p() -> Params {
+        Params::paper()
+    }
+
+    #[test]
+    fn obstacle_force_is_zero_outside_the_safety_region_and_continuous_at_it() {
+        let o = Obstacle::Circle {
+            center: Vec2::zeros(),
+            radius: 0.15,
+        };
+        let rs = p().obstacle_safe_distance;
+        let out = obstacle_force(&p(), &o, Vec2::new(0.15 + rs + 1e-3, 0.0));
+        assert_eq!(out, Vec2::zeros());
+        let edge = obstacle_force(&p(), &o, Vec2::new(0.15 + rs - 1e-6, 0.0));
+        assert!(edge.norm() < 1e-4, "{edge}");
+        let close = obstacle_force(&p(), &o, Vec2::new(0.4, 0.0));
+        assert!(close.x > 0.0 && close.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn robot_force_reduces_to_a_radial_push_for_a_standing_robot() {
+        let r = Vec2::new(0.5, 0.0);
+        let f = robot_force(&p(), r, Vec2::zeros());
+        let b = 0.5;
+        let expect = p().robot_strength / p().robot_range
+            * ((-b / p().robot_range).exp() - (-p().robot_cutoff() / p().robot_range).exp());
+        assert!((f.x - expect).abs() < 1e-12 && f.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn robot_force_is_zero_beyond_the_gap_cutoff() {
+        let f = robot_force(
+            &p(),
+            Vec2::new(p().robot_cutoff() + 0.01, 0.0),
+            Vec2::zeros(),
+        );
+        assert_eq!(f, Vec2::zeros());
+    }
+
+    #[test]
+    fn a_robot_walking_toward_me_pushes_harder_than_one_walking_away() {
+        let r = Vec2::new(0.55, 0.0);
+        let toward = robot_force(&p(), r, Vec2::new(0.05, 0.0));
+        let away = robot_force(&p(), r, Vec2::new(-0.05, 0.0));
+        assert!(toward.norm() > away.norm());
+    }
+
+    #[test]
+    fn fov_weight_follows_eq6() {
+        let e = Vec2::new(1.0, 0.0);
+        let cos60 = 60f64.to_radians().cos();
+        assert_eq!(fov_weight(e, Vec2::new(1.0, 0.5), cos60, 0.5), 1.0);
+        assert_eq!(fov_weight(e, Vec2::new(-1.0, 0.0), cos60, 0.5), 0.5);
+        assert_eq!(fov_weight(e, Vec2::new(0.0, 1.0), cos60, 0.5), 0.5);
+    }
+}
