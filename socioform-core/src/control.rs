@@ -21,6 +21,14 @@
 //!   to the half-plane in front of each nearby obstacle, so no step, however long,
 //!   crosses a wall, and bodies never come within the safety margin.
 //!
+//! - **Formations that meet and jam.** Pushes act only at short range, so two
+//!   formations walking into each other meet body to body and lock in a crowd.
+//!   A robot whose course would bring it within `anticipation_clearance` of another
+//!   robot in front of it within `anticipation_horizon` steps aside early, away from
+//!   where the two would pass closest (to its right when they would meet dead on),
+//!   the more the sooner and closer the meeting (*anticipation*). Robots walking
+//!   together have no closing speed and do not anticipate each other.
+//!
 //! The sidestep and the detour are turned pushes, not gradients: each is
 //! perpendicular to its radial force and proportional to it, so it vanishes where the
 //! force does and never pushes a robot toward what it avoids.
@@ -95,6 +103,42 @@ fn turned_push(force: Vec2, n: Vec2, approach: Vec2, heading: Vec2, gain: f64, b
     let t = perp_left(n);
     let side = soft_sign(a.dot(&t) + bias * perp_right(heading).dot(&t));
     t * (gain * force.norm() * head_on * side)
+}
+
+/// Sideways velocity to step aside from a robot at relative position `p` (from me to
+/// it) with closing velocity `w` (my intended velocity minus its velocity).
+fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
+    let w2 = w.norm_squared();
+    if p.anticipation_horizon <= 0.0 || w2 < 1e-6 {
+        return Vec2::zeros();
+    }
+    let closing = w.dot(&rel);
+    if closing <= 0.0
+        || rel.norm() > p.anticipation_range
+        || heading.dot(&rel) < rel.norm() * p.fov_cos()
+    {
+        return Vec2::zeros();
+    }
+    let tau = closing / w2;
+    if tau > p.anticipation_horizon {
+        return Vec2::zeros();
+    }
+    let miss = rel - w * tau;
+    let dmin = miss.norm();
+    if dmin >= p.anticipation_clearance {
+        return Vec2::zeros();
+    }
+    let wn = w / w2.sqrt();
+    let right = perp_right(wn);
+    // Away from the other's closest point: lateral to w, opposite to `miss`.
+    let lateral = -(miss - wn * wn.dot(&miss));
+    let side = if lateral.norm() > 0.05 * p.anticipation_clearance {
+        lateral.normalize()
+    } else {
+        right
+    };
+    let urgency = (1.0 - tau / p.anticipation_horizon) * (1.0 - dmin / p.anticipation_clearance);
+    side * (p.anticipation_gain * p.max_speed() * urgency)
 }
 
 /// The control step of eq. 9 for one robot.
@@ -182,6 +226,7 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
             p.robot_sidestep_gain,
             p.side_bias,
         );
+        robot_push += anticipation(p, -rij, consensus - other.velocity, heading);
         let gap = dist - inflation - 2.0 * radius - p.safety_margin;
         constraints.push(Constraint::new(n, 0.5 * gap));
     }

@@ -59,6 +59,21 @@ pub struct Params {
     /// side of its own (0 = no preference). Chosen here: 0.3.
     pub side_bias: f64,
 
+    /// Anticipation horizon (s): a robot on a course that would bring it within
+    /// `anticipation_clearance` of another robot within this time starts to step
+    /// aside, before any push is felt (the answer to formations that meet and jam).
+    /// Chosen here: 15 s: at the robots' walking pace (0.1 m/s each) two robots
+    /// walking at each other then start to part 3 m apart. 0 turns it off.
+    pub anticipation_horizon: f64,
+    /// Farthest another robot is anticipated (m, centre to centre). Chosen here:
+    /// 2.5 m, about six body widths, which bounds the neighbour search.
+    pub anticipation_range: f64,
+    /// Miss distance between centres (m) below which a robot anticipates: 2R plus a
+    /// gap. Chosen here: 0.8 m, the robot–robot cut-off with a margin.
+    pub anticipation_clearance: f64,
+    /// Largest sideways speed of anticipation, as a share of the top speed. Chosen here: 1.0, so that a lone robot parts by more than a body width against its own tracking gain.
+    pub anticipation_gain: f64,
+
     /// Time of one walking step (s). Chosen here: 0.5 s, so the NAO's 0.08 m step
     /// gives a top speed of 0.16 m/s, above the paper's 0.1 m/s formation speed.
     pub step_period: f64,
@@ -108,6 +123,10 @@ impl Params {
             obstacle_detour_gain: 1.0,
             robot_sidestep_gain: 1.0,
             side_bias: 0.3,
+            anticipation_horizon: 15.0,
+            anticipation_range: 2.5,
+            anticipation_clearance: 0.8,
+            anticipation_gain: 1.0,
             step_period: 0.5,
             max_step_forward: 0.08,
             max_step_backward: 0.04,
@@ -169,12 +188,19 @@ impl Params {
         let lookahead = 2.0 * self.max_step_forward + 2.0 * self.body_radius + self.safety_margin;
         // The elliptical potential reaches a little further than b when the other
         // robot walks away: b ≤ ‖r‖ + s/2.
-        (self.robot_cutoff() + self.max_step_forward).max(lookahead)
+        let anticipation = if self.anticipation_horizon > 0.0 {
+            self.anticipation_range
+        } else {
+            0.0
+        };
+        (self.robot_cutoff() + self.max_step_forward)
+            .max(lookahead)
+            .max(anticipation)
     }
 
     /// Checks every value against its allowed range; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let checks: [(&str, f64, f64, f64, bool); 20] = [
+        let checks: [(&str, f64, f64, f64, bool); 24] = [
             ("body_radius", self.body_radius, 0.01, 2.0, false),
             ("alpha", self.alpha, 0.0, 20.0, false),
             (
@@ -224,6 +250,28 @@ impl Params {
                 true,
             ),
             ("side_bias", self.side_bias, 0.0, 10.0, true),
+            (
+                "anticipation_horizon",
+                self.anticipation_horizon,
+                0.0,
+                60.0,
+                true,
+            ),
+            (
+                "anticipation_range",
+                self.anticipation_range,
+                0.0,
+                20.0,
+                true,
+            ),
+            (
+                "anticipation_clearance",
+                self.anticipation_clearance,
+                0.0,
+                5.0,
+                true,
+            ),
+            ("anticipation_gain", self.anticipation_gain, 0.0, 1.0, true),
             ("step_period", self.step_period, 0.05, 5.0, false),
             ("max_step_forward", self.max_step_forward, 0.001, 1.0, false),
             ("max_step_backward", self.max_step_backward, 0.0, 1.0, true),
