@@ -78,57 +78,76 @@ pub struct RunOptions {
 /// The samples kept in memory for the plot: (t, x, y, theta) per robot.
 type Samples = Vec<Vec<(f64, f64, f64, f64)>>;
 
-/// Runs `scenario` to its end and writes the outputs into `opts.out`.
-pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
-    fs::create_dir_all(&opts.out).with_context(|| format!("create {}", opts.out.display()))?;
+/// Runs `scenario` to its end in memory, calling `on_sample` at every sample
+/// instant (the first at t = 0) and `on_step` after every step with the step number
+/// and the total. Returns the finished world and its metrics.
+pub fn simulate(
+    scenario: Scenario,
+    mut on_sample: impl FnMut(&World) -> anyhow::Result<()>,
+    mut on_step: impl FnMut(u64, u64),
+) -> anyhow::Result<(World, Recorder)> {
     let mut world = World::new(scenario);
     let mut recorder = Recorder::new(&world);
-    let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
     let dt = world.scenario.dt;
     let steps = (world.scenario.duration / dt).ceil() as u64;
     let sample_every = ((world.scenario.sample_period / dt).round() as u64).max(1);
     let paths_end = world.scenario.paths_end();
     let settle = world.scenario.settle_time;
-    let mut samples: Samples = vec![Vec::new(); world.robots.len()];
-    let keep = |world: &World, samples: &mut Samples| {
-        for (k, r) in world.robots.iter().enumerate() {
-            samples[k].push((world.t, r.pose.x, r.pose.y, r.pose.theta));
+    on_sample(&world)?;
+    for k in 1..=steps {
+        world.step(dt);
+        let sample = k % sample_every == 0;
+        recorder.observe(&world, sample);
+        if sample {
+            on_sample(&world)?;
         }
-    };
-    csv.sample(&world)?;
-    keep(&world, &mut samples);
+        on_step(k, steps);
+        if settle > 0.0 && world.t + 1e-9 >= paths_end && recorder.all_settled(world.t, settle) {
+            if !sample {
+                on_sample(&world)?;
+            }
+            break;
+        }
+    }
+    Ok((world, recorder))
+}
+
+/// Runs `scenario` to its end and writes the outputs into `opts.out`.
+pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
+    fs::create_dir_all(&opts.out).with_context(|| format!("create {}", opts.out.display()))?;
+    let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
+    let mut samples: Samples = vec![Vec::new(); scenario.robots.len()];
     let bar = opts.progress.then(|| {
-        let b = indicatif::ProgressBar::new(steps);
+        let b = indicatif::ProgressBar::new((scenario.duration / scenario.dt).ceil() as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template(
                 "{spinner} {msg} [{bar:40}] {pos}/{len} steps ({eta})",
             )
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
-        b.set_message(world.scenario.name.clone());
+        b.set_message(scenario.name.clone());
         b
     });
-    for k in 1..=steps {
-        world.step(dt);
-        let sample = k % sample_every == 0;
-        recorder.observe(&world, sample);
-        if sample {
-            csv.sample(&world)?;
-            keep(&world, &mut samples);
-        }
-        if let Some(b) = &bar {
-            if k % 64 == 0 {
-                b.set_position(k);
+    let (world, recorder) = simulate(
+        scenario,
+        |world| {
+            csv.sample(world)?;
+            for (k, r) in world.robots.iter().enumerate() {
+                samples[k].push((world.t, r.pose.x, r.pose.y, r.pose.theta));
             }
-        }
-        if settle > 0.0 && world.t + 1e-9 >= paths_end && recorder.all_settled(world.t, settle) {
-            break;
-        }
-    }
+            Ok(())
+        },
+        |k, _| {
+            if let Some(b) = &bar {
+                if k % 64 == 0 {
+                    b.set_position(k);
+                }
+            }
+        },
+    )?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    csv.sample(&world)?;
     csv.finish()?;
     let report = recorder.report(&world, "in-process", "exact");
     write_json_atomic(&opts.out.join("report.json"), &report)?;

@@ -1,0 +1,232 @@
+//! The shipped scenarios, run in one process, meet their acceptance; and the bare
+//! model's known failures (SPEC §2) are answered, each pinned by a scenario.
+
+use socioform_core::Vec2;
+use socioform_tests::{run, scenario, scenario_text};
+
+fn assert_no_overlap(r: &socioform_tests::Run) {
+    let o = &r.report.body_overlaps;
+    assert_eq!(o.total, 0, "{}: body overlaps {o:?}", r.report.scenario);
+}
+
+#[test]
+fn paper_fig10_meets_the_paper_acceptance() {
+    let r = run(scenario("paper-fig10"));
+    let rep = &r.report;
+    let min = rep.min_robot_distance.as_ref().expect("pairs").value_m;
+    assert!(min >= 0.40, "closest robot centres {min} m");
+    let c = rep.min_obstacle_clearance.as_ref().expect("obstacle");
+    assert!(
+        c.centre_distance_m >= 0.35,
+        "closest to the obstacle's centre {} m",
+        c.centre_distance_m
+    );
+    let g = rep
+        .groups
+        .iter()
+        .find(|g| g.name == "formation")
+        .expect("formation group");
+    assert!(
+        g.formation_rms_final_m <= 0.05,
+        "final formation RMS {}",
+        g.formation_rms_final_m
+    );
+    let end4 = r.track(4).last().expect("samples").1.position();
+    let d4 = (end4 - Vec2::new(0.0, 0.6)).norm();
+    assert!(d4 <= 0.10, "R4 ends {d4} m from (0, 0.6)");
+    assert!(rep.robots.iter().all(|x| x.reached), "{:?}", rep.robots);
+    assert_no_overlap(&r);
+}
+
+/// SPEC §3: R2 and R3 move with R1 as the group avoids the obstacle — the
+/// consensus term moves the others though nothing is in front of them.
+#[test]
+fn paper_fig10_group_members_move_with_the_one_that_avoids() {
+    let s = scenario("paper-fig10");
+    let r = run(s.clone());
+    // Find the instant the member pushed hardest by the obstacle is furthest off its
+    // reference, while passing the obstacle (x within 1 m of it).
+    let mut best = (0.0, 0usize, 0usize);
+    for (k, &(t, _)) in r.samples[0].iter().enumerate() {
+        for i in 0..3 {
+            let p = r.samples[i][k].1.position();
+            if (p.x - 2.0).abs() > 1.0 {
+                continue;
+            }
+            let e = (p - s.reference(i, t).position).norm();
+            if e > best.0 {
+                best = (e, i, k);
+            }
+        }
+    }
+    let (emax, avoider, k) = best;
+    assert!(
+        emax > 0.05,
+        "nobody avoided the obstacle (largest error {emax})"
+    );
+    let t = r.samples[0][k].0;
+    let ea = r.samples[avoider][k].1.position() - s.reference(avoider, t).position;
+    for i in (0..3).filter(|&i| i != avoider) {
+        let ei = r.samples[i][k].1.position() - s.reference(i, t).position;
+        assert!(
+            ei.dot(&ea) > 0.0 && ei.norm() > 0.25 * ea.norm(),
+            "R{} does not move with R{} at t = {t}: {ei:?} vs {ea:?}",
+            i + 1,
+            avoider + 1
+        );
+    }
+}
+
+#[test]
+fn head_on_pair_passes_without_locking() {
+    let r = run(scenario("head-on"));
+    assert_no_overlap(&r);
+    for x in &r.report.robots {
+        assert!(x.reached, "R{} did not reach its goal: {x:?}", x.id);
+        // The reference arrives at 60 s; a lock would hold them far longer.
+        assert!(
+            x.time_to_goal_s.unwrap_or(f64::MAX) < 90.0,
+            "R{} took {:?} s",
+            x.id,
+            x.time_to_goal_s
+        );
+    }
+}
+
+#[test]
+fn corridor_static_walker_passes_a_standing_robot() {
+    let r = run(scenario("corridor-static"));
+    assert_no_overlap(&r);
+    assert!(
+        r.report.robots.iter().all(|x| x.reached),
+        "{:?}",
+        r.report.robots
+    );
+}
+
+#[test]
+fn crossing_formations_pass_each_other() {
+    let r = run(scenario("crossing"));
+    assert_no_overlap(&r);
+    assert!(
+        r.report.robots.iter().all(|x| x.reached),
+        "{:?}",
+        r.report.robots
+    );
+    for g in &r.report.groups {
+        assert!(
+            g.formation_rms_final_m <= 0.05,
+            "{}: {}",
+            g.name,
+            g.formation_rms_final_m
+        );
+    }
+}
+
+#[test]
+fn hall_100_no_overlap_and_95_percent_reach_their_goals() {
+    let r = run(scenario("hall-100"));
+    assert_eq!(r.report.robots_count, 100);
+    assert_no_overlap(&r);
+    assert!(
+        r.report.reached_fraction >= 0.95,
+        "reached {}",
+        r.report.reached_fraction
+    );
+}
+
+const LONE_ROBOT: &str = r#"
+name = "weakness"
+duration = 150.0
+settle_time = 2.0
+preset = "PRESET"
+[[robots]]
+id = 1
+start = [0.0, 0.0]
+[[groups]]
+name = "r1"
+members = [1]
+speed = 0.1
+waypoints = [[GOAL]]
+"#;
+
+fn lone(preset: &str, goal: &str, extra: &str) -> String {
+    LONE_ROBOT.replace("PRESET", preset).replace("GOAL", goal) + extra
+}
+
+/// An obstacle exactly on the path: attraction and push balance on the line
+/// through its centre (a local minimum of the bare model). The detour goes around.
+#[test]
+fn obstacle_dead_ahead_is_passed_not_stuck_at() {
+    for preset in ["paper", "helbing1995"] {
+        let text = lone(
+            preset,
+            "6.0, 0.0",
+            "[[obstacles]]\nid = 1\ncenter = [3.0, 0.0]\nradius = 0.3\n",
+        );
+        let r = run(scenario_text(&text));
+        assert_no_overlap(&r);
+        let x = &r.report.robots[0];
+        assert!(x.reached, "{preset}: stuck {x:?}");
+        assert!(
+            x.time_to_goal_s.unwrap_or(f64::MAX) < 90.0,
+            "{preset}: {x:?}"
+        );
+    }
+}
+
+/// Walking along a wall inside its safety region: the robot settles at a distance
+/// instead of bouncing between the wall's push and its reference.
+#[test]
+fn walking_along_a_wall_does_not_oscillate() {
+    for preset in ["paper", "helbing1995"] {
+        let text = lone(
+            preset,
+            "8.0, 0.0",
+            "[[walls]]\nfrom = [-1.0, -0.45]\nto = [9.0, -0.45]\n",
+        );
+        let r = run(scenario_text(&text));
+        assert_no_overlap(&r);
+        let track = r.track(1);
+        // Between x = 2 and x = 6 the robot walks steadily along the wall.
+        let ys: Vec<f64> = track
+            .iter()
+            .filter(|(_, p)| p.x > 2.0 && p.x < 6.0)
+            .map(|(_, p)| p.y)
+            .collect();
+        assert!(ys.len() > 100, "{preset}: too few samples");
+        let mean = ys.iter().sum::<f64>() / ys.len() as f64;
+        let sd = (ys.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / ys.len() as f64).sqrt();
+        let mut turns = 0;
+        for w in ys.windows(3) {
+            if (w[1] - w[0]) * (w[2] - w[1]) < -1e-10 {
+                turns += 1;
+            }
+        }
+        assert!(sd < 0.01, "{preset}: lateral spread {sd} m along the wall");
+        assert!(
+            turns <= 4,
+            "{preset}: lateral motion reverses {turns} times along the wall"
+        );
+    }
+}
+
+/// A reference behind a thin wall, with a strong preset and a high gain: the robot
+/// is pulled hard at the wall but never steps through it.
+#[test]
+fn a_thin_wall_is_never_crossed_even_when_pulled_hard() {
+    let text = lone(
+        "helbing1995",
+        "0.0, 3.0",
+        "[params]\nalpha = 20.0\n[[walls]]\nfrom = [-3.0, 1.0]\nto = [3.0, 1.0]\n",
+    )
+    .replace("speed = 0.1", "speed = 5.0");
+    let r = run(scenario_text(&text));
+    let ys: Vec<f64> = r.track(1).iter().map(|(_, p)| p.y).collect();
+    let max_y = ys.iter().copied().fold(f64::MIN, f64::max);
+    assert!(
+        max_y < 1.0 - 0.2,
+        "the robot's body reached the wall: max y {max_y}"
+    );
+    assert_no_overlap(&r);
+}
