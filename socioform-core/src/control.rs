@@ -81,6 +81,43 @@ pub struct Output {
     pub safety_active: bool,
 }
 
+/// The binding constraints of one step, kept on the stack. Only bodies within one
+/// step of contact give constraints, so a few slots suffice; if more arrive, the
+/// tightest are kept.
+struct Constraints {
+    items: [Constraint; 24],
+    len: usize,
+}
+
+impl Default for Constraints {
+    fn default() -> Self {
+        Constraints {
+            items: [Constraint::new(Vec2::zeros(), 0.0); 24],
+            len: 0,
+        }
+    }
+}
+
+impl Constraints {
+    fn push(&mut self, c: Constraint) {
+        if self.len < self.items.len() {
+            self.items[self.len] = c;
+            self.len += 1;
+        } else if let Some(loosest) = self
+            .items
+            .iter_mut()
+            .max_by(|a, b| a.allowed.total_cmp(&b.allowed))
+            .filter(|l| l.allowed > c.allowed)
+        {
+            *loosest = c;
+        }
+    }
+
+    fn as_slice(&self) -> &[Constraint] {
+        &self.items[..self.len]
+    }
+}
+
 /// Smooth sign with a linear zone of ±0.1, so that the chosen side never jumps.
 fn soft_sign(s: f64) -> f64 {
     (s / 0.1).clamp(-1.0, 1.0)
@@ -165,9 +202,13 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
     let radius = p.body_radius;
     let cos_phi = p.fov_cos();
     let lookahead = p.step_period;
-    let reach = p.max_step_forward * 2.0;
-
-    let mut constraints: Vec<Constraint> = Vec::with_capacity(8);
+    // The longest displacement one step can make; a constraint that allows more
+    // than this cannot bind.
+    let max_disp = p
+        .max_step_forward
+        .max(p.max_step_backward)
+        .hypot(p.max_step_side);
+    let mut constraints = Constraints::default();
     let mut obstacle_push = Vec2::zeros();
     for o in inputs.obstacles {
         if !o.is_finite() {
@@ -188,13 +229,15 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
                 p.side_bias,
             );
         }
-        if d - radius < reach + p.safety_margin + 1.0 {
-            constraints.push(Constraint::new(n, d - radius - p.safety_margin));
+        let allowed = d - radius - p.safety_margin;
+        if allowed < max_disp {
+            constraints.push(Constraint::new(n, allowed));
         }
     }
 
     let mut robot_push = Vec2::zeros();
     let range = p.interaction_radius();
+    let robot_cutoff = p.robot_cutoff();
     for other in inputs.others {
         if !finite(other.position) || !finite(other.velocity) || !other.inflation.is_finite() {
             continue;
@@ -215,25 +258,31 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
             continue;
         }
         let n = rij / dist;
-        let eff = rij * ((dist - inflation).max(1e-3) / dist);
-        let y = clamp_norm(other.velocity * p.step_period, p.max_step_forward);
-        let f = robot_force(p, eff, y) * fov_weight(heading, -rij, cos_phi, p.fov_outside_weight);
-        robot_push += f + turned_push(
-            f,
-            n,
-            consensus - other.velocity,
-            heading,
-            p.robot_sidestep_gain,
-            p.side_bias,
-        );
+        // b ≥ ‖r‖ − ‖y‖, so beyond the cut-off plus one step the force is zero.
+        if dist - inflation < robot_cutoff + p.max_step_forward {
+            let eff = rij * ((dist - inflation).max(1e-3) / dist);
+            let y = clamp_norm(other.velocity * p.step_period, p.max_step_forward);
+            let f =
+                robot_force(p, eff, y) * fov_weight(heading, -rij, cos_phi, p.fov_outside_weight);
+            robot_push += f + turned_push(
+                f,
+                n,
+                consensus - other.velocity,
+                heading,
+                p.robot_sidestep_gain,
+                p.side_bias,
+            );
+        }
         robot_push += anticipation(p, -rij, consensus - other.velocity, heading);
-        let gap = dist - inflation - 2.0 * radius - p.safety_margin;
-        constraints.push(Constraint::new(n, 0.5 * gap));
+        let allowed = 0.5 * (dist - inflation - 2.0 * radius - p.safety_margin);
+        if allowed < max_disp {
+            constraints.push(Constraint::new(n, allowed));
+        }
     }
 
     let u = consensus + obstacle_push + robot_push;
-    let delta = u * lookahead;
-    let safe = safety::filter(delta, &constraints);
+    let delta = clamp_norm(u * lookahead, max_disp);
+    let safe = safety::filter(delta, constraints.as_slice());
     let safety_active = (safe - delta).norm() > 1e-12;
     let desired = safe / lookahead;
     let command = plan_step(p, &pose, desired);
