@@ -254,10 +254,10 @@ impl Recorder {
         self.overlapping_obstacles = now_obstacles;
         self.overlaps.total = self.overlaps.robot_robot + self.overlaps.robot_obstacle;
 
-        for i in 0..n {
-            self.path_length[i] += (pos[i] - self.last_pos[i]).norm();
-            self.last_pos[i] = pos[i];
-            let inside = (pos[i] - self.goals[i]).norm() <= self.tolerance;
+        for (i, p) in pos.iter().enumerate() {
+            self.path_length[i] += (p - self.last_pos[i]).norm();
+            self.last_pos[i] = *p;
+            let inside = (p - self.goals[i]).norm() <= self.tolerance;
             match (inside, self.inside_since[i]) {
                 (true, None) => self.inside_since[i] = Some(t),
                 (false, Some(_)) => self.inside_since[i] = None,

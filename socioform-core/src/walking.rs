@@ -109,7 +109,7 @@ fn scale_into_box(x: f64, y: f64, p: &Params) -> (f64, f64) {
 /// Below the turn dead-band speed it does not turn.
 pub fn plan_step(p: &Params, pose: &Pose, u: Vec2) -> StepCommand {
     let period = p.step_period;
-    if !pose.is_finite() || !(u.x.is_finite() && u.y.is_finite()) {
+    if !(pose.is_finite() && u.x.is_finite() && u.y.is_finite()) {
         return StepCommand::stand(period);
     }
     let speed = u.norm();
