@@ -5,7 +5,7 @@ use std::collections::BTreeSet;
 
 use serde::{Deserialize, Serialize};
 use socioform_core::social_force::Obstacle;
-use socioform_core::Vec2;
+use socioform_core::{Params, Vec2};
 
 use crate::world::World;
 
@@ -90,6 +90,8 @@ pub struct Report {
     pub reached_fraction: f64,
     pub robots: Vec<RobotReport>,
     pub groups: Vec<GroupReport>,
+    /// The parameters the run used (the preset with the scenario's overrides).
+    pub params: Params,
 }
 
 /// Collects the metrics of one run.
@@ -376,6 +378,7 @@ impl Recorder {
             },
             robots,
             groups,
+            params: s.params.clone(),
         }
     }
 }
