@@ -199,6 +199,10 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
     let heading = pose.heading();
     let error = r - rd.position;
     let consensus = consensus_term(p.alpha, rd.velocity, error, inputs.neighbours);
+    if !(finite(error) && finite(consensus)) {
+        // Numbers too large to compute with: stand, and publish nothing non-finite.
+        return stand;
+    }
     let radius = p.body_radius;
     let cos_phi = p.fov_cos();
     let lookahead = p.step_period;

@@ -276,7 +276,13 @@ impl Params {
             ("max_step_forward", self.max_step_forward, 0.001, 1.0, false),
             ("max_step_backward", self.max_step_backward, 0.0, 1.0, true),
             ("max_step_side", self.max_step_side, 0.0, 1.0, true),
-            ("max_step_turn", self.max_step_turn, 0.001, std::f64::consts::PI, false),
+            (
+                "max_step_turn",
+                self.max_step_turn,
+                0.001,
+                std::f64::consts::PI,
+                false,
+            ),
             (
                 "turn_deadband_speed",
                 self.turn_deadband_speed,

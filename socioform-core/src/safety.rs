@@ -7,9 +7,9 @@
 //! the free gap: both robots take their half). Obstacles are convex (circles,
 //! segments), so the half-plane through the closest point holds the whole body:
 //! a step that keeps to it cannot reach or cross the obstacle, however long it is.
-//! The displacement is projected onto each violated half-plane in turn; if that
-//! does not satisfy all of them it is scaled toward zero, which always does
-//! (zero satisfies every constraint because `allowed ≥ 0`).
+//! The step kept is the displacement nearest to the wanted one that satisfies every
+//! constraint, solved exactly (zero satisfies every constraint because
+//! `allowed ≥ 0`, so there is always one).
 
 use crate::geometry::Vec2;
 
@@ -33,38 +33,44 @@ impl Constraint {
     }
 }
 
-/// The displacement closest to `delta` (by successive projection) that satisfies
-/// every constraint.
+/// The displacement closest to `delta` that satisfies every constraint: the exact
+/// solution of this small 2-D problem, so it does not depend on the order of the
+/// constraints. The nearest feasible point is `delta` itself, its projection on one
+/// constraint's line, or the corner of two; zero is always feasible.
 pub fn filter(delta: Vec2, constraints: &[Constraint]) -> Vec2 {
     if !(delta.x.is_finite() && delta.y.is_finite()) {
         return Vec2::zeros();
     }
-    let mut d = delta;
-    for _ in 0..3 {
-        let mut changed = false;
-        for c in constraints {
-            let s = c.slack(d);
-            if s < 0.0 {
-                d -= c.normal * s;
-                changed = true;
+    let feasible = |d: &Vec2| constraints.iter().all(|c| c.slack(*d) >= -1e-12);
+    if feasible(&delta) {
+        return delta;
+    }
+    let mut best = Vec2::zeros();
+    let mut best_d2 = delta.norm_squared();
+    let mut consider = |d: Vec2| {
+        let d2 = (d - delta).norm_squared();
+        if d2 < best_d2 && d.x.is_finite() && d.y.is_finite() && feasible(&d) {
+            best = d;
+            best_d2 = d2;
+        }
+    };
+    for (k, a) in constraints.iter().enumerate() {
+        let s = a.slack(delta);
+        if s < 0.0 {
+            consider(delta - a.normal * s);
+        }
+        for b in &constraints[k + 1..] {
+            // Corner: a.n · d = −a.allowed and b.n · d = −b.allowed.
+            let det = a.normal.x * b.normal.y - a.normal.y * b.normal.x;
+            if det.abs() > 1e-12 {
+                let (ra, rb) = (-a.allowed, -b.allowed);
+                let x = (ra * b.normal.y - rb * a.normal.y) / det;
+                let y = (a.normal.x * rb - b.normal.x * ra) / det;
+                consider(Vec2::new(x, y));
             }
         }
-        if !changed {
-            break;
-        }
     }
-    if constraints.iter().all(|c| c.slack(d) >= -1e-12) {
-        return d;
-    }
-    // Fall back to scaling the original displacement.
-    let mut k: f64 = 1.0;
-    for c in constraints {
-        let along = delta.dot(&c.normal);
-        if along < 0.0 {
-            k = k.min(c.allowed / -along);
-        }
-    }
-    delta * k.clamp(0.0, 1.0)
+    best
 }
 
 #[cfg(test)]

@@ -269,7 +269,7 @@ pub fn resolve_params(preset: &str, overrides: &toml::Table) -> Result<Params, C
         serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
             ConfigError::Invalid {
                 key: format!("params.{}", e.path()),
-                message: e.inner().to_string(),
+                message: e.inner().message().trim().to_string(),
             }
         })?;
     params.validate()?;
@@ -292,7 +292,7 @@ impl Scenario {
         let file: ScenarioFile = serde_path_to_error::deserialize(toml::Value::Table(table))
             .map_err(|e| {
                 let path = e.path().to_string();
-                let inner = e.inner().to_string();
+                let inner = e.inner().message().trim().to_string();
                 if path == "." || path.is_empty() {
                     parse_err(origin, inner)
                 } else {
@@ -309,7 +309,7 @@ impl Scenario {
             f.duration,
             0.001,
             1e6,
-            "a duration in (0, 1e6] s",
+            "a duration in [0.001, 1e6] s",
         )?;
         check_range("dt".into(), f.dt, 0.001, 1.0, "a period in [0.001, 1] s")?;
         check_range(
@@ -370,7 +370,7 @@ impl Scenario {
                 o.radius,
                 0.001,
                 1000.0,
-                "a radius in (0, 1000] m",
+                "a radius in [0.001, 1000] m",
             )?;
             if !obstacle_ids.insert(o.id) {
                 return Err(ConfigError::Invalid {

@@ -65,18 +65,26 @@ pub fn fov_weight(e: Vec2, f: Vec2, cos_phi: f64, outside: f64) -> f64 {
 }
 
 /// Faded exponential potential `A·σ·exp(−x/σ)` cut off at `x_s` (see the module
-/// text), and its derivative with respect to x. `x` below zero is treated as zero
-/// for the exponential so that nothing overflows inside a body.
+/// text), and its derivative with respect to x. Below x = −σ (deep inside a body)
+/// the potential goes on along its tangent there, so nothing overflows and the
+/// force stays the potential's exact gradient.
 fn faded_exponential(x: f64, strength: f64, range: f64, cutoff: f64) -> (f64, f64) {
     if x >= cutoff {
         return (0.0, 0.0);
     }
-    let xc = x.max(-range);
-    let e = (-xc / range).exp();
     let es = (-cutoff / range).exp();
-    let p = strength * range * (e - es) + strength * es * (x - cutoff);
-    let dp = -strength * (e - es);
-    (p, dp)
+    let at = |x: f64| {
+        let e = (-x / range).exp();
+        let p = strength * range * (e - es) + strength * es * (x - cutoff);
+        let dp = -strength * (e - es);
+        (p, dp)
+    };
+    if x < -range {
+        let (p0, dp0) = at(-range);
+        (p0 + dp0 * (x + range), dp0)
+    } else {
+        at(x)
+    }
 }
 
 /// Obstacle potential (eq. 5, faded) at surface distance `d`: its gradient in d is
