@@ -1,0 +1,308 @@
+//! Bad scenario files: each case is the valid base scenario below with one thing
+//! broken, and each must be refused with a message that names the file, the key
+//! and what is allowed.
+
+use socioform_core::error::ConfigError;
+use socioform_core::scenario::Scenario;
+
+const ORIGIN: &str = "bad.toml";
+
+/// A small valid scenario, after `deploy/scenarios/paper-fig10.toml`: a triangle
+/// of three robots, a lone fourth robot, an obstacle, a wall, explicit topology.
+const BASE: &str = r#"name = "base"
+description = "a triangle, a lone robot, an obstacle and a wall"
+duration = 60.0
+dt = 0.1
+preset = "paper"
+
+[params]
+alpha = 0.5
+obstacle_strength = 1.0
+
+[[robots]]
+id = 1
+start = [0.73, 1.19]
+
+[[robots]]
+id = 2
+start = [0.0, 1.22]
+
+[[robots]]
+id = 3
+start = [0.0, 0.43]
+
+[[robots]]
+id = 4
+start = [7.18, 0.44]
+
+[[obstacles]]
+id = 1
+center = [2.0, 0.6]
+radius = 0.15
+
+[[walls]]
+from = [-1.0, -1.0]
+to = [8.0, -1.0]
+
+[[groups]]
+name = "formation"
+members = [1, 2, 3]
+speed = 0.1
+travel = [[6.0, 0.0]]
+
+[[groups]]
+name = "r4"
+members = [4]
+speed = 0.1
+waypoints = [[0.0, 0.6]]
+
+[topology]
+ids = [1, 2, 3, 4]
+adjacency = [
+  [0, 1, 1, 0],
+  [1, 0, 1, 0],
+  [1, 1, 0, 0],
+  [0, 0, 0, 0],
+]
+"#;
+
+/// The base with `from` (which must occur exactly once) replaced by `to`.
+fn with(from: &str, to: &str) -> String {
+    assert_eq!(
+        BASE.matches(from).count(),
+        1,
+        "the test's own edit: `{from}` must occur once in the base"
+    );
+    BASE.replacen(from, to, 1)
+}
+
+/// Parses `text` as bad.toml, expects an error and returns its Display.
+fn refused(text: &str) -> String {
+    let result: Result<Scenario, ConfigError> = Scenario::from_toml_str(text, ORIGIN);
+    match result {
+        Ok(_) => panic!("a bad scenario was accepted:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// The message starts with the file name, contains each of `parts`, and is one
+/// line (it is printed as one line of a command-line tool's error).
+fn assert_says(msg: &str, parts: &[&str]) {
+    assert!(
+        msg.starts_with(&format!("{ORIGIN}: ")),
+        "the message should start with the file name: {msg:?}"
+    );
+    for part in parts {
+        assert!(msg.contains(part), "expected {part:?} in {msg:?}");
+    }
+    assert!(
+        !msg.contains('\n'),
+        "the message should be one line, without a line break: {msg:?}"
+    );
+}
+
+#[test]
+fn the_base_scenario_is_valid() {
+    let s = Scenario::from_toml_str(BASE, ORIGIN).expect("the base scenario parses");
+    assert_eq!(s.robots.len(), 4);
+    assert_eq!(s.groups.len(), 2);
+    assert_eq!(s.obstacles.len(), 2);
+    assert_eq!(s.params.alpha, 0.5);
+    // R1–R3 hear each other; R4 hears no one.
+    assert_eq!(s.neighbours[0].len(), 2);
+    assert!(s.neighbours[3].is_empty());
+}
+
+// ------------------------------------------------------------- missing keys
+
+#[test]
+fn a_missing_duration_is_named() {
+    let msg = refused(&with("duration = 60.0\n", ""));
+    assert_says(&msg, &["missing", "`duration`"]);
+}
+
+#[test]
+fn a_group_without_speed_names_the_group_and_the_key() {
+    let msg = refused(&with(
+        "members = [1, 2, 3]\nspeed = 0.1\n",
+        "members = [1, 2, 3]\n",
+    ));
+    assert_says(&msg, &["groups[0]", "missing", "`speed`"]);
+}
+
+// ------------------------------------------------------------- wrong types
+
+#[test]
+fn a_speed_given_as_text_names_the_key_and_the_type_expected() {
+    let msg = refused(&with(
+        "members = [1, 2, 3]\nspeed = 0.1\n",
+        "members = [1, 2, 3]\nspeed = \"fast\"\n",
+    ));
+    assert_says(&msg, &["groups[0].speed", "\"fast\"", "expected f64"]);
+}
+
+#[test]
+fn a_start_with_text_in_it_names_the_coordinate_and_the_type_expected() {
+    let msg = refused(&with("start = [0.73, 1.19]", "start = [1, \"a\"]"));
+    assert_says(&msg, &["robots[0].start[1]", "\"a\"", "expected f64"]);
+}
+
+#[test]
+fn a_parameter_given_as_text_names_the_parameter_and_the_type_expected() {
+    let msg = refused(&with("alpha = 0.5", "alpha = \"high\""));
+    assert_says(&msg, &["params.alpha", "\"high\"", "expected f64"]);
+}
+
+// ------------------------------------------------------------- adjacency shape
+
+#[test]
+fn an_adjacency_with_three_rows_for_four_ids_is_not_square() {
+    let msg = refused(&with("  [0, 0, 0, 0],\n", ""));
+    assert_says(
+        &msg,
+        &[
+            "topology.adjacency",
+            "3 rows for 4 robots",
+            "square 4×4 matrix",
+        ],
+    );
+}
+
+#[test]
+fn an_adjacency_row_with_three_entries_names_the_row() {
+    let msg = refused(&with("  [1, 0, 1, 0],\n", "  [1, 0, 1],\n"));
+    assert_says(&msg, &["topology.adjacency[1]", "3 entries", "expected 4"]);
+}
+
+// ------------------------------------------------------------- unknown ids
+
+#[test]
+fn an_unknown_robot_in_a_group_names_the_member_and_the_known_ids() {
+    let msg = refused(&with("members = [1, 2, 3]", "members = [1, 9, 3]"));
+    assert_says(
+        &msg,
+        &[
+            "groups[0].members[1]",
+            "unknown robot id 9",
+            "known ids: 1, 2, 3, 4",
+        ],
+    );
+}
+
+#[test]
+fn an_unknown_robot_in_the_topology_names_the_entry_and_the_known_ids() {
+    let msg = refused(&with("ids = [1, 2, 3, 4]", "ids = [1, 2, 7, 4]"));
+    assert_says(
+        &msg,
+        &[
+            "topology.ids[2]",
+            "unknown robot id 7",
+            "known ids: 1, 2, 3, 4",
+        ],
+    );
+}
+
+// ------------------------------------------------------------- out of range
+
+#[test]
+fn a_negative_alpha_names_the_parameter_and_its_range() {
+    let msg = refused(&with("alpha = 0.5", "alpha = -1.0"));
+    assert_says(&msg, &["params.alpha", "-1", "a number in (0, 20]"]);
+}
+
+#[test]
+fn a_negative_integer_obstacle_strength_names_the_parameter_and_its_range() {
+    let msg = refused(&with("obstacle_strength = 1.0", "obstacle_strength = -2"));
+    assert_says(
+        &msg,
+        &["params.obstacle_strength", "-2", "a number in [0, 100]"],
+    );
+}
+
+// ------------------------------------------------------------- NaN
+
+#[test]
+fn a_nan_start_names_the_coordinate_and_asks_for_a_finite_number() {
+    let msg = refused(&with("start = [0.73, 1.19]", "start = [nan, 0.0]"));
+    assert_says(&msg, &["robots[0].start[0]", "NaN", "finite"]);
+}
+
+#[test]
+fn a_nan_alpha_names_the_parameter_and_its_range() {
+    let msg = refused(&with("alpha = 0.5", "alpha = nan"));
+    assert_says(&msg, &["params.alpha", "NaN", "a number in (0, 20]"]);
+}
+
+#[test]
+fn a_nan_radius_names_the_obstacle_and_asks_for_a_finite_radius() {
+    let msg = refused(&with("radius = 0.15", "radius = nan"));
+    assert_says(&msg, &["obstacles[0].radius", "NaN", "finite"]);
+}
+
+// ------------------------------------------------------------- unknown names
+
+#[test]
+fn an_unknown_parameter_is_named_with_the_known_ones() {
+    let msg = refused(&with("alpha = 0.5", "alpah = 0.5"));
+    assert_says(
+        &msg,
+        &[
+            "params.alpah",
+            "unknown parameter",
+            "expected one of",
+            "alpha",
+            "obstacle_strength",
+        ],
+    );
+}
+
+#[test]
+fn an_unknown_preset_is_named_with_the_known_ones() {
+    let msg = refused(&with("preset = \"paper\"", "preset = \"papr\""));
+    assert_says(
+        &msg,
+        &["preset", "\"papr\"", "expected one of paper, helbing1995"],
+    );
+}
+
+#[test]
+fn an_unknown_top_level_key_is_named_with_the_known_ones() {
+    let msg = refused(&with("dt = 0.1\n", "dt = 0.1\ncolour = \"red\"\n"));
+    assert_says(
+        &msg,
+        &["unknown field `colour`", "expected one of", "`duration`"],
+    );
+}
+
+// ------------------------------------------------------------- syntax
+
+#[test]
+fn a_toml_syntax_error_names_its_line() {
+    // Line 4 of the base is `dt = 0.1`.
+    assert_eq!(BASE.lines().nth(3), Some("dt = 0.1"));
+    let msg = refused(&with("dt = 0.1\n", "dt = = 0.1\n"));
+    assert_says(&msg, &["line 4"]);
+}
+
+// ------------------------------------------------------------- consistency
+
+#[test]
+fn a_duplicate_robot_id_names_the_second_robot() {
+    let msg = refused(&with("id = 2\nstart", "id = 1\nstart"));
+    assert_says(
+        &msg,
+        &["robots[1].id", "robot id 1 appears twice", "must be unique"],
+    );
+}
+
+#[test]
+fn a_robot_in_no_group_is_named() {
+    let msg = refused(&with(
+        "[[groups]]\nname = \"r4\"\nmembers = [4]\nspeed = 0.1\nwaypoints = [[0.0, 0.6]]\n",
+        "",
+    ));
+    assert_says(
+        &msg,
+        &["robots[3]", "robot 4 belongs to no group", "group of one"],
+    );
+}

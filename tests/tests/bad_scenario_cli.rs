@@ -1,0 +1,225 @@
+//! The real `sim-world` binary refuses bad scenario files: exit code 2, one line on
+//! standard error naming the file and the key, no panic, and nothing written to the
+//! output directory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::OnceLock;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// The workspace root (this package lives in `<workspace>/tests`).
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the tests package lives inside the workspace")
+        .to_path_buf()
+}
+
+/// The target directory: `CARGO_TARGET_DIR` at run time (relative to the
+/// workspace if relative), else `<workspace>/target`.
+fn target_dir() -> PathBuf {
+    match std::env::var_os("CARGO_TARGET_DIR") {
+        Some(dir) if !dir.is_empty() => {
+            let dir = PathBuf::from(dir);
+            if dir.is_absolute() {
+                dir
+            } else {
+                workspace().join(dir)
+            }
+        }
+        _ => workspace().join("target"),
+    }
+}
+
+/// Path of the `sim-world` binary, built once per test process with
+/// `cargo build -p sim-world` if it is missing or older than this test binary
+/// (cargo builds `CARGO_BIN_EXE_*` only for the package under test, and this
+/// package depends on sim-world's library only).
+fn sim_world() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let bin = target_dir()
+            .join("debug")
+            .join(format!("sim-world{}", std::env::consts::EXE_SUFFIX));
+        let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+        let stale = match (
+            modified(&bin),
+            std::env::current_exe().ok().and_then(|e| modified(&e)),
+        ) {
+            (None, _) => true,
+            (Some(b), Some(me)) => b < me,
+            (Some(_), None) => false,
+        };
+        if stale {
+            let cargo = std::env::var_os("CARGO")
+                .map(PathBuf::from)
+                .or_else(|| option_env!("CARGO").map(PathBuf::from))
+                .unwrap_or_else(|| PathBuf::from("cargo"));
+            let out = Command::new(&cargo)
+                .current_dir(workspace())
+                .args(["build", "-p", "sim-world", "--bin", "sim-world"])
+                .output()
+                .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.display()));
+            assert!(
+                out.status.success(),
+                "`cargo build -p sim-world` failed:\n{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        assert!(bin.is_file(), "no sim-world binary at {}", bin.display());
+        bin
+    })
+}
+
+/// A fresh directory under the system's temporary directory.
+fn scratch(tag: &str) -> PathBuf {
+    static COUNT: AtomicUsize = AtomicUsize::new(0);
+    let nanos = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let dir = std::env::temp_dir().join(format!(
+        "socioform-bad-scenario-cli-{}-{nanos}-{}-{tag}",
+        std::process::id(),
+        COUNT.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&dir).expect("create a scratch directory");
+    dir
+}
+
+const BASE: &str = r#"name = "base"
+duration = 30.0
+dt = 0.1
+preset = "paper"
+
+[params]
+alpha = 0.5
+
+[[robots]]
+id = 1
+start = [0.73, 1.19]
+
+[[robots]]
+id = 2
+start = [0.0, 1.22]
+
+[[robots]]
+id = 3
+start = [0.0, 0.43]
+
+[[obstacles]]
+id = 1
+center = [2.0, 0.6]
+radius = 0.15
+
+[[groups]]
+name = "formation"
+members = [1, 2, 3]
+speed = 0.1
+travel = [[1.0, 0.0]]
+
+[topology]
+ids = [1, 2, 3]
+adjacency = [
+  [0, 1, 1],
+  [1, 0, 1],
+  [1, 1, 0],
+]
+"#;
+
+fn with(from: &str, to: &str) -> String {
+    assert_eq!(
+        BASE.matches(from).count(),
+        1,
+        "the test's own edit: `{from}` must occur once in the base"
+    );
+    BASE.replacen(from, to, 1)
+}
+
+/// Runs `sim-world run --scenario <file> --out <dir>` on `text` and checks the
+/// refusal; returns the one line of standard error.
+fn refuse(tag: &str, text: &str, key: &str) -> String {
+    let dir = scratch(tag);
+    let file = dir.join(format!("{tag}.toml"));
+    std::fs::write(&file, text).expect("write the scenario");
+    let out_dir = dir.join("out");
+    let out: Output = Command::new(sim_world())
+        .args(["run", "--no-plot", "--scenario"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out_dir)
+        .env_remove("RUST_LOG")
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .expect("run sim-world");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let written: Vec<PathBuf> = match std::fs::read_dir(&out_dir) {
+        Ok(entries) => entries.filter_map(|e| e.ok().map(|e| e.path())).collect(),
+        Err(_) => Vec::new(),
+    };
+    let _ = std::fs::remove_dir_all(&dir);
+
+    assert!(
+        !stderr.contains("panicked") && !stdout.contains("panicked"),
+        "sim-world panicked:\n{stderr}"
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "exit code; stderr:\n{stderr}\nstdout:\n{stdout}"
+    );
+    assert!(written.is_empty(), "outputs were written: {written:?}");
+    let line = stderr.strip_suffix('\n').unwrap_or(&stderr);
+    assert!(
+        !line.is_empty() && !line.contains('\n'),
+        "standard error should be one line: {stderr:?}"
+    );
+    let shown = file.display().to_string();
+    assert!(
+        line.contains(&shown),
+        "the line should name the file {shown}: {line:?}"
+    );
+    assert!(
+        line.contains(key),
+        "the line should name the key {key}: {line:?}"
+    );
+    line.to_string()
+}
+
+#[test]
+fn the_base_scenario_is_accepted_by_the_library() {
+    // The bad files below differ from it by one edit each.
+    socioform_core::scenario::Scenario::from_toml_str(BASE, "base.toml")
+        .expect("the base scenario is valid");
+}
+
+#[test]
+fn a_negative_gain_is_refused_with_exit_code_2_and_one_line() {
+    let line = refuse(
+        "negative-alpha",
+        &with("alpha = 0.5", "alpha = -1.0"),
+        "params.alpha",
+    );
+    assert!(line.contains("expected a number in"), "{line:?}");
+}
+
+#[test]
+fn an_unknown_robot_in_the_topology_is_refused_with_exit_code_2_and_one_line() {
+    let line = refuse(
+        "unknown-id",
+        &with("ids = [1, 2, 3]", "ids = [1, 2, 8]"),
+        "topology.ids[2]",
+    );
+    assert!(line.contains("unknown robot id 8"), "{line:?}");
+}
+
+#[test]
+fn a_speed_given_as_text_is_refused_with_exit_code_2_and_one_line() {
+    let line = refuse(
+        "text-speed",
+        &with("speed = 0.1", "speed = \"fast\""),
+        "groups[0].speed",
+    );
+    assert!(line.contains("expected f64"), "{line:?}");
+}
