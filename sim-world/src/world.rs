@@ -132,6 +132,7 @@ impl World {
                     others.push(OtherRobot {
                         position: positions[j],
                         velocity: robots[j].velocity,
+                        intent: robots[j].last.map_or(robots[j].velocity, |o| o.consensus),
                         inflation: 0.0,
                     });
                 }

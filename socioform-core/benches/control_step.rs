@@ -28,16 +28,19 @@ fn bench(c: &mut Criterion) {
         OtherRobot {
             position: Vec2::new(0.6, 0.3),
             velocity: Vec2::new(0.1, 0.0),
+            intent: Vec2::new(0.1, 0.0),
             inflation: 0.0,
         },
         OtherRobot {
             position: Vec2::new(-0.1, 0.75),
             velocity: Vec2::new(0.1, 0.0),
+            intent: Vec2::new(0.1, 0.0),
             inflation: 0.0,
         },
         OtherRobot {
             position: Vec2::new(1.5, -0.2),
             velocity: Vec2::new(-0.1, 0.0),
+            intent: Vec2::new(-0.1, 0.0),
             inflation: 0.0,
         },
     ];

@@ -46,6 +46,11 @@ use crate::walking::{plan_step, StepCommand};
 pub struct OtherRobot {
     pub position: Vec2,
     pub velocity: Vec2,
+    /// Where it means to go (m/s): its velocity without its own avoidance (its
+    /// consensus term, as it publishes it), or its velocity when that is not known.
+    /// Anticipation predicts from intents: a prediction from velocities would see
+    /// the other's own sidestep, answer it, and chatter at the control rate.
+    pub intent: Vec2,
     /// How much larger than a body to treat it (m): how far it may have walked
     /// since its pose was seen, for a pose that is not fresh. 0 when fresh.
     pub inflation: f64,
@@ -150,12 +155,16 @@ fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
         return Vec2::zeros();
     }
     let closing = w.dot(&rel);
-    if closing <= 0.0
-        || rel.norm() > p.anticipation_range
-        || heading.dot(&rel) < rel.norm() * p.fov_cos()
-    {
+    let dist = rel.norm();
+    if closing <= 0.0 || dist > p.anticipation_range || dist < 1e-9 {
         return Vec2::zeros();
     }
+    // The field of view, faded over ±0.2 in cos around its edge rather than cut:
+    // a cut makes a robot that turns toward its sidestep lose sight of the other,
+    // turn back, and chatter at the control rate.
+    let edge = (heading.dot(&rel) / dist - p.fov_cos()) / 0.4 + 0.5;
+    let s = edge.clamp(0.0, 1.0);
+    let seen = p.fov_outside_weight + (1.0 - p.fov_outside_weight) * s * s * (3.0 - 2.0 * s);
     let tau = closing / w2;
     if tau > p.anticipation_horizon {
         return Vec2::zeros();
@@ -174,7 +183,8 @@ fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
     } else {
         right
     };
-    let urgency = (1.0 - tau / p.anticipation_horizon) * (1.0 - dmin / p.anticipation_clearance);
+    let urgency =
+        seen * (1.0 - tau / p.anticipation_horizon) * (1.0 - dmin / p.anticipation_clearance);
     side * (p.anticipation_gain * p.max_speed() * urgency)
 }
 
@@ -277,13 +287,29 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
                 p.side_bias,
             );
         }
-        robot_push += anticipation(p, -rij, consensus - other.velocity, heading);
+        let intent = if finite(other.intent) {
+            other.intent
+        } else {
+            other.velocity
+        };
+        robot_push += anticipation(p, -rij, consensus - intent, heading);
         let allowed = 0.5 * (dist - inflation - 2.0 * radius - p.safety_margin);
         if allowed < max_disp {
             constraints.push(Constraint::new(n, allowed));
         }
     }
 
+    if !(finite(obstacle_push)
+        && finite(robot_push)
+        && finite(consensus + obstacle_push + robot_push))
+    {
+        // Pushes too large to compute with (from huge but finite inputs): stand.
+        return Output {
+            error,
+            consensus,
+            ..stand
+        };
+    }
     let u = consensus + obstacle_push + robot_push;
     let delta = clamp_norm(u * lookahead, max_disp);
     let safe = safety::filter(delta, constraints.as_slice());

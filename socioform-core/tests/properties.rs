@@ -73,6 +73,7 @@ fn other_near(me: Vec2) -> impl Strategy<Value = OtherRobot> {
     (place, vec2(2.0), 0.0f64..=1.0).prop_map(|(position, velocity, inflation)| OtherRobot {
         position,
         velocity,
+        intent: velocity,
         inflation,
     })
 }
@@ -146,6 +147,7 @@ fn hostile_world() -> impl Strategy<Value = World> {
         |(position, velocity, inflation)| OtherRobot {
             position,
             velocity,
+            intent: velocity,
             inflation,
         },
     );
