@@ -1,22 +1,122 @@
-//! `agent`: one robot's control process: consensus tracking, social-force avoidance and NAO step limits.
-//!
-//! The networked process arrives with socioform's Zenoh runtime. Until then the
-//! same logic runs in one process: `sim-world run --scenario FILE --out DIR`.
+//! `agent`: one robot's control process (or several robots' in one process).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 use clap::Parser;
+use socioform_core::scenario::Scenario;
+use socioform_net::{Bus, ZenohArgs};
 
 #[derive(Parser)]
 #[command(
     name = "agent",
     version,
-    about = "socioform agent: one robot's control process: consensus tracking, social-force avoidance and NAO step limits"
+    about = "socioform agent: consensus tracking, social-force avoidance and NAO step limits for one robot"
 )]
-struct Cli {}
+struct Cli {
+    /// Scenario file (TOML): parameters, adjacency, walls
+    #[arg(long)]
+    scenario: PathBuf,
+    /// The robot this process controls
+    #[arg(long, conflicts_with = "ids", required_unless_present = "ids")]
+    id: Option<u32>,
+    /// Several robots in one process, e.g. 1-100 or 1,3,5-8
+    #[arg(long)]
+    ids: Option<String>,
+    /// Most control steps per second per robot
+    #[arg(long, default_value_t = 10.0)]
+    rate: f64,
+    /// A neighbour's state older than this (s) leaves the consensus sum
+    #[arg(long, default_value_t = 1.0)]
+    neighbour_timeout: f64,
+    /// The robot's own pose older than this (s) stops it
+    #[arg(long, default_value_t = 0.5)]
+    pose_timeout: f64,
+    /// A reference older than this (s) is held still
+    #[arg(long, default_value_t = 1.0)]
+    reference_timeout: f64,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
 
-fn main() -> std::process::ExitCode {
-    let _ = Cli::parse();
-    eprintln!(
-        "agent: the networked process is not part of this build yet; run the lab in one process with `sim-world run --scenario FILE --out DIR`"
-    );
-    std::process::ExitCode::from(2)
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let ids = match (&cli.id, &cli.ids) {
+        (Some(id), _) => vec![*id],
+        (None, Some(s)) => match agent::parse_ids(s) {
+            Ok(v) => v,
+            Err(e) => {
+                eprintln!("error: --ids {e}");
+                return ExitCode::from(2);
+            }
+        },
+        (None, None) => unreachable_ids(),
+    };
+    let text = match std::fs::read_to_string(&cli.scenario) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!(
+                "error: cannot read scenario {}: {e}",
+                cli.scenario.display()
+            );
+            return ExitCode::from(2);
+        }
+    };
+    let scenario = match Scenario::from_toml_str(&text, &cli.scenario.display().to_string()) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    for t in [
+        cli.neighbour_timeout,
+        cli.pose_timeout,
+        cli.reference_timeout,
+    ] {
+        if !(t.is_finite() && t > 0.0 && t <= 60.0) {
+            eprintln!("error: timeouts must be in (0, 60] s, got {t}");
+            return ExitCode::from(2);
+        }
+    }
+    let timeouts = agent::Timeouts {
+        neighbour: cli.neighbour_timeout,
+        own_pose: cli.pose_timeout,
+        reference: cli.reference_timeout,
+        ..agent::Timeouts::default()
+    };
+    let result = async {
+        let keys = cli.zenoh.keys()?;
+        let session = cli.zenoh.open().await?;
+        let bus = Bus::new(session.clone());
+        let opts = agent::Options {
+            ids,
+            rate_hz: cli.rate,
+            timeouts,
+        };
+        agent::run(bus, keys, scenario, opts, socioform_net::shutdown::signal()).await?;
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
+        anyhow::Ok(())
+    }
+    .await;
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn unreachable_ids() -> Vec<u32> {
+    // clap requires --id or --ids; this is never reached.
+    Vec::new()
 }

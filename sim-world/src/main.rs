@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use sim_world::{bench, run};
+use sim_world::{bench, live, run};
 use socioform_core::scenario::Scenario;
 
 #[derive(Parser)]
@@ -21,6 +21,7 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once at start-up
 enum Command {
     /// Run a scenario headless in one process and write trajectories.csv, report.json and trajectories.png
     Run {
@@ -33,6 +34,35 @@ enum Command {
         /// Do not draw trajectories.png
         #[arg(long)]
         no_plot: bool,
+        /// Run live: integrate the commands of agent processes over Zenoh instead of
+        /// running the control law in this process
+        #[arg(long)]
+        live: bool,
+        /// Live: simulated seconds per wall second; the simulation clock is
+        /// published on <ns>/sim/clock and every process follows it
+        #[arg(long, default_value_t = 1.0)]
+        time_scale: f64,
+        /// Live: where poses come from: truth (published here, from ground truth
+        /// with --pose-noise-m) or vision (published by vlm-server)
+        #[arg(long, default_value = "truth", value_parser = ["truth", "vision"])]
+        localization: String,
+        /// Live: standard deviation of the position noise of published poses (m)
+        #[arg(long, default_value_t = 0.0)]
+        pose_noise_m: f64,
+        /// Live: standard deviation of the heading noise of published poses (degrees)
+        #[arg(long, default_value_t = 0.0)]
+        pose_noise_deg: f64,
+        /// Live: wall seconds to wait for every agent to be ready before starting anyway
+        #[arg(long, default_value_t = 60.0)]
+        wait_for_lab: f64,
+        /// Live: a robot with no command newer than this (simulated s) stands
+        #[arg(long, default_value_t = 0.5)]
+        cmd_timeout: f64,
+        /// Live: seed of the pose noise
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[command(flatten)]
+        zenoh: socioform_net::ZenohArgs,
     },
     /// The hall benchmark: one JSON line per size on standard output
     Bench {
@@ -66,6 +96,27 @@ fn load(path: &PathBuf) -> Result<Scenario, ExitCode> {
     })
 }
 
+/// Opens the Zenoh session and runs the live lab on a multi-threaded runtime.
+fn run_live(
+    s: Scenario,
+    opts: live::LiveOptions,
+    zenoh: socioform_net::ZenohArgs,
+) -> anyhow::Result<sim_world::metrics::Report> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("start the async runtime")?;
+    rt.block_on(async move {
+        let keys = zenoh.keys()?;
+        let session = zenoh.open().await?;
+        let bus = socioform_net::Bus::new(session.clone());
+        let report = live::run_live(bus, keys, s, opts, socioform_net::shutdown::signal()).await?;
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
+        Ok(report)
+    })
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -80,6 +131,54 @@ fn main() -> ExitCode {
             scenario,
             out,
             no_plot,
+            live: true,
+            time_scale,
+            localization,
+            pose_noise_m,
+            pose_noise_deg,
+            wait_for_lab,
+            cmd_timeout,
+            seed,
+            zenoh,
+        } => {
+            let s = match load(&scenario) {
+                Ok(s) => s,
+                Err(code) => return code,
+            };
+            let checks = [
+                ("--time-scale", time_scale, 0.01, 1000.0),
+                ("--pose-noise-m", pose_noise_m, 0.0, 10.0),
+                ("--pose-noise-deg", pose_noise_deg, 0.0, 180.0),
+                ("--wait-for-lab", wait_for_lab, 0.0, 3600.0),
+                ("--cmd-timeout", cmd_timeout, 0.01, 60.0),
+            ];
+            for (flag, v, lo, hi) in checks {
+                if !(v.is_finite() && v >= lo && v <= hi) {
+                    eprintln!("error: {flag} {v}: expected a number in [{lo}, {hi}]");
+                    return ExitCode::from(2);
+                }
+            }
+            let opts = live::LiveOptions {
+                out: out.clone(),
+                time_scale,
+                pose_noise_m,
+                pose_noise_deg,
+                wait_for_lab,
+                cmd_timeout,
+                localization,
+                plot: !no_plot,
+                seed,
+            };
+            run_live(s, opts, zenoh).map(|report| {
+                print!("{}", run::summary(&report));
+                println!("  outputs: {}", out.display());
+            })
+        }
+        Command::Run {
+            scenario,
+            out,
+            no_plot,
+            ..
         } => {
             let s = match load(&scenario) {
                 Ok(s) => s,

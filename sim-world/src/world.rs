@@ -11,6 +11,11 @@ use socioform_core::{Pose, Vec2};
 
 use crate::grid::Grid;
 
+/// Time constant (s) of the velocity others perceive of a robot: a tracking
+/// filter's smoothing. It also keeps a robot's quick sidestep from being answered
+/// by the other's at the control rate.
+pub const PERCEPTION_TAU: f64 = 0.5;
+
 /// One simulated robot.
 #[derive(Debug, Clone)]
 pub struct Robot {
@@ -18,6 +23,10 @@ pub struct Robot {
     pub pose: Pose,
     /// World velocity walked during the last step (m/s).
     pub velocity: Vec2,
+    /// The velocity others perceive: the walked velocity smoothed with the time
+    /// constant [`PERCEPTION_TAU`], as a localization module's tracking filter
+    /// reports it. Others avoid this robot by it.
+    pub perceived_velocity: Vec2,
     pub command: StepCommand,
     /// The last control step's output.
     pub last: Option<Output>,
@@ -49,6 +58,7 @@ impl World {
                 id: r.id,
                 pose: r.start,
                 velocity: Vec2::zeros(),
+                perceived_velocity: Vec2::zeros(),
                 command: StepCommand::stand(scenario.params.step_period),
                 last: None,
             })
@@ -112,6 +122,20 @@ impl World {
 
     /// One step: control for every robot from the state at `t`, then walking for `dt`.
     pub fn step(&mut self, dt: f64) {
+        self.control_all();
+        let commands = std::mem::take(&mut self.commands);
+        self.walk(dt, &commands);
+        self.commands = commands;
+    }
+
+    /// One step with commands decided elsewhere (the live lab's agents): every
+    /// robot walks `commands[i]` for `dt`.
+    pub fn step_commanded(&mut self, dt: f64, commands: &[StepCommand]) {
+        self.walk(dt, commands);
+    }
+
+    /// The control step of every robot from the current state, into `self.commands`.
+    fn control_all(&mut self) {
         let p = &self.scenario.params;
         let range = p.interaction_radius();
         let n = self.robots.len();
@@ -127,12 +151,20 @@ impl World {
             self.others.clear();
             let pi = self.positions[i];
             let (positions, robots, others) = (&self.positions, &self.robots, &mut self.others);
+            let adjacency = &self.scenario.neighbours[i];
             self.grid.for_each_near(pi, |j| {
                 if j != i && (positions[j] - pi).norm_squared() <= range * range {
+                    let v = robots[j].perceived_velocity;
+                    // A neighbour of the communication graph publishes its
+                    // consensus term; others are known by their perceived velocity.
+                    let intent = match robots[j].last {
+                        Some(o) if adjacency.iter().any(|&(k, _)| k == j) => o.consensus,
+                        _ => v,
+                    };
                     others.push(OtherRobot {
                         position: positions[j],
-                        velocity: robots[j].velocity,
-                        intent: robots[j].last.map_or(robots[j].velocity, |o| o.consensus),
+                        velocity: v,
+                        intent,
                         inflation: 0.0,
                     });
                 }
@@ -150,10 +182,16 @@ impl World {
             self.commands.push(out.command);
             self.robots[i].last = Some(out);
         }
-        for (r, cmd) in self.robots.iter_mut().zip(&self.commands) {
+    }
+
+    /// Every robot walks its command for `dt`.
+    fn walk(&mut self, dt: f64, commands: &[StepCommand]) {
+        for (r, cmd) in self.robots.iter_mut().zip(commands) {
             let (pose, v) = integrate(&r.pose, cmd, dt);
             r.pose = pose;
             r.velocity = v;
+            let k = (dt / PERCEPTION_TAU).min(1.0);
+            r.perceived_velocity += (v - r.perceived_velocity) * k;
             r.command = *cmd;
         }
         self.t += dt;

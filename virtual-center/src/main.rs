@@ -1,22 +1,71 @@
-//! `virtual-center`: the virtual structure: moves each group's virtual center and publishes each robot's reference.
-//!
-//! The networked process arrives with socioform's Zenoh runtime. Until then the
-//! same logic runs in one process: `sim-world run --scenario FILE --out DIR`.
+//! `virtual-center`: moves each group's virtual center and publishes each robot's reference.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
 
 use clap::Parser;
+use socioform_core::scenario::Scenario;
+use socioform_net::{Bus, ZenohArgs};
 
 #[derive(Parser)]
 #[command(
     name = "virtual-center",
     version,
-    about = "socioform virtual-center: the virtual structure: moves each group's virtual center and publishes each robot's reference"
+    about = "socioform virtual-center: moves each group's virtual center and publishes each robot's reference"
 )]
-struct Cli {}
+struct Cli {
+    /// Scenario file (TOML)
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Publications per second when no simulation clock runs
+    #[arg(long, default_value_t = 20.0)]
+    rate: f64,
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
 
-fn main() -> std::process::ExitCode {
-    let _ = Cli::parse();
-    eprintln!(
-        "virtual-center: the networked process is not part of this build yet; run the lab in one process with `sim-world run --scenario FILE --out DIR`"
-    );
-    std::process::ExitCode::from(2)
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let text = match std::fs::read_to_string(&cli.scenario) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!(
+                "error: cannot read scenario {}: {e}",
+                cli.scenario.display()
+            );
+            return ExitCode::from(2);
+        }
+    };
+    let scenario = match Scenario::from_toml_str(&text, &cli.scenario.display().to_string()) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let result = async {
+        let keys = cli.zenoh.keys()?;
+        let session = cli.zenoh.open().await?;
+        let bus = Bus::new(session.clone());
+        let opts = virtual_center::Options { rate_hz: cli.rate };
+        virtual_center::run(bus, keys, scenario, opts, socioform_net::shutdown::signal()).await?;
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
+        anyhow::Ok(())
+    }
+    .await;
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

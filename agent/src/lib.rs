@@ -1,0 +1,605 @@
+//! `agent`: one robot's control process (stage 3). It hears its reference, every
+//! robot's and obstacle's pose, and its neighbours' states (only those of the
+//! adjacency), runs `socioform_core::control::step` on each fresh pose of its
+//! robot, and publishes the robot's state and walking command. One process can host
+//! several robots (`--ids`), each with its own state, over one session.
+//!
+//! No control math lives here: this module turns messages into the core's inputs
+//! and its output into messages. [`Robot::decide`] is that translation, pure and
+//! tested without a network.
+
+use std::collections::HashMap;
+
+use socioform_core::consensus::NeighbourError;
+use socioform_core::control::{self, Inputs, OtherRobot};
+use socioform_core::scenario::Scenario;
+use socioform_core::social_force::Obstacle;
+use socioform_core::virtual_structure::Reference as CoreReference;
+use socioform_core::walking::StepCommand;
+use socioform_core::{Params, Pose, Vec2};
+use socioform_net::Bus;
+use socioform_wire::{
+    Clock, Keys, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, SCHEMA,
+};
+use tokio::sync::mpsc;
+
+/// How old an input may be before it counts as stale (s, in the followed clock).
+#[derive(Debug, Clone, Copy)]
+pub struct Timeouts {
+    /// A neighbour's state older than this leaves the consensus sum.
+    pub neighbour: f64,
+    /// The robot's own pose older than this stops it.
+    pub own_pose: f64,
+    /// Another robot's pose older than this is avoided at its last position,
+    /// inflated by how far it could have walked since…
+    pub other_pose: f64,
+    /// …for at most this long; then it is forgotten.
+    pub other_pose_forget: f64,
+    /// A reference older than this is held still (ṙ^d = 0).
+    pub reference: f64,
+}
+
+impl Default for Timeouts {
+    fn default() -> Self {
+        Timeouts {
+            neighbour: 1.0,
+            own_pose: 0.5,
+            other_pose: 0.5,
+            other_pose_forget: 3.0,
+            reference: 1.0,
+        }
+    }
+}
+
+/// What the agent knows of the lab, shared by the robots it hosts.
+#[derive(Debug, Default)]
+pub struct World {
+    pub poses: HashMap<u32, RobotPose>,
+    pub obstacles: HashMap<u32, Obstacle>,
+    pub states: HashMap<u32, RobotState>,
+    /// Walls and other static obstacles from the scenario.
+    pub walls: Vec<Obstacle>,
+}
+
+/// One hosted robot.
+#[derive(Debug, Clone)]
+pub struct Robot {
+    pub id: u32,
+    /// a_ij of its neighbours, by id.
+    pub neighbours: Vec<(u32, f64)>,
+    pub reference: Option<Reference>,
+    pub last_answered: f64,
+    pub mode: String,
+}
+
+/// The decision of one control step, as messages.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    pub state: RobotState,
+    pub cmd: StepCmd,
+}
+
+impl Robot {
+    /// The control step for this robot's pose `own` at time `now`, from what `world`
+    /// holds. Pure: no clock, no network.
+    pub fn decide(
+        &mut self,
+        p: &Params,
+        world: &World,
+        own: &RobotPose,
+        now: f64,
+        t: &Timeouts,
+        dropped: u64,
+    ) -> Decision {
+        let pose = Pose::new(own.x, own.y, own.theta);
+        let stamp = own.stamp;
+        let mut mode = "tracking";
+        let reference = match &self.reference {
+            None => None,
+            Some(r) => {
+                let age = stamp - r.stamp;
+                if age > t.reference {
+                    mode = "holding";
+                    Some(CoreReference {
+                        position: Vec2::new(r.x, r.y),
+                        velocity: Vec2::zeros(),
+                    })
+                } else {
+                    let dt = age.clamp(0.0, t.reference);
+                    Some(CoreReference {
+                        position: Vec2::new(r.x + r.vx * dt, r.y + r.vy * dt),
+                        velocity: Vec2::new(r.vx, r.vy),
+                    })
+                }
+            }
+        };
+        let fresh_own = now - stamp <= t.own_pose;
+        let mut heard = Vec::new();
+        let mut neighbours = Vec::new();
+        for &(j, a) in &self.neighbours {
+            if let Some(s) = world.states.get(&j) {
+                if (stamp - s.stamp).abs() <= t.neighbour {
+                    neighbours.push(NeighbourError {
+                        weight: a,
+                        error: Vec2::new(s.ex, s.ey),
+                    });
+                    heard.push(j);
+                }
+            }
+        }
+        if heard.len() < self.neighbours.len() && mode == "tracking" {
+            mode = "degraded";
+        }
+        let speed = p.max_speed();
+        let mut others = Vec::new();
+        for (&j, q) in &world.poses {
+            if j == self.id {
+                continue;
+            }
+            let age = (stamp - q.stamp).max(0.0);
+            if age > t.other_pose_forget {
+                continue;
+            }
+            let inflation = if age > t.other_pose { age * speed } else { 0.0 };
+            let v = Vec2::new(q.vx, q.vy);
+            let intent = match world.states.get(&j) {
+                Some(s)
+                    if self.neighbours.iter().any(|&(k, _)| k == j)
+                        && (stamp - s.stamp).abs() <= t.neighbour =>
+                {
+                    Vec2::new(s.ix, s.iy)
+                }
+                _ => v,
+            };
+            others.push(OtherRobot {
+                position: Vec2::new(q.x, q.y),
+                velocity: v,
+                intent,
+                inflation,
+            });
+        }
+        let obstacles: Vec<Obstacle> = world
+            .walls
+            .iter()
+            .chain(world.obstacles.values())
+            .copied()
+            .collect();
+        let (out, mode) = match reference {
+            Some(reference) if fresh_own => {
+                let out = control::step(
+                    p,
+                    &Inputs {
+                        pose,
+                        reference,
+                        neighbours: &neighbours,
+                        others: &others,
+                        obstacles: &obstacles,
+                    },
+                );
+                (Some(out), mode)
+            }
+            Some(_) => (None, "blind"),
+            None => (None, "waiting"),
+        };
+        let command = out
+            .map_or(StepCommand::stand(p.step_period), |o| o.command)
+            .saturated(p);
+        self.mode = mode.to_string();
+        self.last_answered = stamp;
+        let zero = Vec2::zeros();
+        let state = RobotState {
+            schema: SCHEMA,
+            stamp,
+            id: self.id,
+            x: own.x,
+            y: own.y,
+            theta: own.theta,
+            ex: out.map_or(0.0, |o| o.error.x),
+            ey: out.map_or(0.0, |o| o.error.y),
+            vx: out.map_or(zero, |o| o.desired).x,
+            vy: out.map_or(zero, |o| o.desired).y,
+            ix: out.map_or(zero, |o| o.consensus).x,
+            iy: out.map_or(zero, |o| o.consensus).y,
+            mode: mode.to_string(),
+            neighbours_heard: heard,
+            dropped,
+        };
+        let cmd = StepCmd {
+            schema: SCHEMA,
+            stamp: now,
+            id: self.id,
+            step_x: command.step_x,
+            step_y: command.step_y,
+            step_theta: command.step_theta,
+            period: command.period,
+            answers: stamp,
+        };
+        Decision { state, cmd }
+    }
+}
+
+/// Options of a run.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub ids: Vec<u32>,
+    /// Most control steps per second per robot (in the followed clock).
+    pub rate_hz: f64,
+    pub timeouts: Timeouts,
+}
+
+enum Event {
+    Pose(RobotPose),
+    Obstacle(ObstaclePose),
+    Reference(Reference),
+    State(RobotState),
+}
+
+/// Runs the hosted robots until `shutdown` resolves.
+pub async fn run(
+    bus: Bus,
+    keys: Keys,
+    scenario: Scenario,
+    opts: Options,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let params = scenario.params.clone();
+    let index_of: HashMap<u32, usize> = scenario
+        .robots
+        .iter()
+        .enumerate()
+        .map(|(k, r)| (r.id, k))
+        .collect();
+    let mut robots: HashMap<u32, Robot> = HashMap::new();
+    for &id in &opts.ids {
+        let Some(&k) = index_of.get(&id) else {
+            anyhow::bail!("robot {id} is not in scenario {}", scenario.name);
+        };
+        let neighbours = scenario.neighbours[k]
+            .iter()
+            .map(|&(j, a)| (scenario.robots[j].id, a))
+            .collect();
+        robots.insert(
+            id,
+            Robot {
+                id,
+                neighbours,
+                reference: None,
+                last_answered: f64::NEG_INFINITY,
+                mode: "waiting".into(),
+            },
+        );
+    }
+    let mut world = World {
+        walls: scenario
+            .obstacles
+            .iter()
+            .filter(|o| matches!(o.shape, Obstacle::Wall { .. }))
+            .map(|o| o.shape)
+            .collect(),
+        ..World::default()
+    };
+    for o in &scenario.obstacles {
+        if let Obstacle::Circle { .. } = o.shape {
+            world.obstacles.insert(o.id, o.shape);
+        }
+    }
+
+    let clock = socioform_net::FollowedClock::default();
+    let (tx, mut rx) = mpsc::channel::<Event>(4096);
+    let mut subs = Vec::new();
+    let mut tokens = Vec::new();
+    for &id in &opts.ids {
+        tokens.push(bus.alive(&keys.alive("agent", &id.to_string())).await?);
+    }
+    {
+        let c = clock.clone();
+        subs.push(
+            bus.subscribe::<Clock, _>(&keys.sim_clock(), move |_, m| {
+                c.tick(m.stamp, m.time_scale, m.running)
+            })
+            .await?,
+        );
+    }
+    let forward = |tx: &mpsc::Sender<Event>, drops: &socioform_net::Drops, e: Event| {
+        if tx.try_send(e).is_err() {
+            drops.drop_one("event", "queue-full", "agent is behind; dropping input");
+        }
+    };
+    {
+        let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
+        subs.push(
+            bus.subscribe::<RobotPose, _>(&keys.robot_pose_all(), move |key, m| {
+                if k.id_at(key, 2) != Some(m.id) {
+                    drops.drop_one("robot-pose", "id-mismatch", key);
+                    return;
+                }
+                forward(&tx, &drops, Event::Pose(m));
+            })
+            .await?,
+        );
+    }
+    {
+        let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
+        subs.push(
+            bus.subscribe::<ObstaclePose, _>(&keys.obstacle_pose_all(), move |key, m| {
+                if k.id_at(key, 2) != Some(m.id) {
+                    drops.drop_one("obstacle-pose", "id-mismatch", key);
+                    return;
+                }
+                forward(&tx, &drops, Event::Obstacle(m));
+            })
+            .await?,
+        );
+    }
+    for &id in &opts.ids {
+        let k = index_of[&id];
+        let group = &scenario.groups[scenario.robots[k].group].name;
+        let (tx, drops) = (tx.clone(), bus.drops.clone());
+        subs.push(
+            bus.subscribe::<Reference, _>(&keys.vc_ref(group, id), move |key, m| {
+                if m.id != id {
+                    drops.drop_one("reference", "id-mismatch", key);
+                    return;
+                }
+                forward(&tx, &drops, Event::Reference(m));
+            })
+            .await?,
+        );
+    }
+    let mut wanted: Vec<u32> = robots
+        .values()
+        .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
+        .collect();
+    wanted.sort_unstable();
+    wanted.dedup();
+    for j in wanted {
+        let (tx, drops) = (tx.clone(), bus.drops.clone());
+        subs.push(
+            bus.subscribe::<RobotState, _>(&keys.robot_state(j), move |key, m| {
+                if m.id != j {
+                    drops.drop_one("robot-state", "id-mismatch", key);
+                    return;
+                }
+                forward(&tx, &drops, Event::State(m));
+            })
+            .await?,
+        );
+    }
+    drop(tx);
+    tracing::info!(robots = ?opts.ids, "agent running");
+
+    let min_gap = 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999;
+    let mut watchdog = tokio::time::interval(std::time::Duration::from_millis(100));
+    watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tokio::pin!(shutdown);
+    loop {
+        let event = tokio::select! {
+            _ = &mut shutdown => break,
+            e = rx.recv() => match e { Some(e) => e, None => break },
+            _ = watchdog.tick() => {
+                // A robot whose own pose has gone stale stops (SPEC §5).
+                let now = clock.now();
+                for r in robots.values_mut() {
+                    let stale = world.poses.get(&r.id).is_none_or(|q| now - q.stamp > opts.timeouts.own_pose);
+                    if stale && r.reference.is_some() && world.poses.contains_key(&r.id) {
+                        let own = world.poses[&r.id].clone();
+                        let before = r.mode.clone();
+                        let d = r.decide(&params, &world, &own, now, &opts.timeouts, bus.drops.total());
+                        if before != r.mode {
+                            tracing::warn!(robot = r.id, "mode {} -> {}", before, r.mode);
+                        }
+                        bus.put(&keys.robot_state(r.id), &d.state).await?;
+                        bus.put(&keys.robot_cmd(r.id), &d.cmd).await?;
+                    }
+                }
+                continue;
+            }
+        };
+        match event {
+            Event::Obstacle(m) => {
+                world.obstacles.insert(
+                    m.id,
+                    Obstacle::Circle {
+                        center: Vec2::new(m.x, m.y),
+                        radius: m.radius,
+                    },
+                );
+            }
+            Event::Reference(m) => {
+                if let Some(r) = robots.get_mut(&m.id) {
+                    if r.reference.as_ref().is_none_or(|old| m.stamp >= old.stamp) {
+                        r.reference = Some(m);
+                    }
+                }
+            }
+            Event::State(m) => {
+                if world
+                    .states
+                    .get(&m.id)
+                    .is_none_or(|old| m.stamp >= old.stamp)
+                {
+                    world.states.insert(m.id, m);
+                }
+            }
+            Event::Pose(m) => {
+                let id = m.id;
+                if world.poses.get(&id).is_some_and(|old| m.stamp < old.stamp) {
+                    continue;
+                }
+                world.poses.insert(id, m.clone());
+                if let Some(r) = robots.get_mut(&id) {
+                    let due = m.stamp - r.last_answered >= min_gap
+                        || (r.mode == "waiting" && r.reference.is_some());
+                    if !due {
+                        continue;
+                    }
+                    let now = if clock.simulated() {
+                        clock.now().max(m.stamp)
+                    } else {
+                        socioform_net::clock::wall_now()
+                    };
+                    let before = r.mode.clone();
+                    let d = r.decide(&params, &world, &m, now, &opts.timeouts, bus.drops.total());
+                    if before != r.mode {
+                        tracing::info!(robot = id, "mode {} -> {}", before, r.mode);
+                    }
+                    tracing::debug!(robot = id, stamp = m.stamp, reference = ?r.reference.as_ref().map(|x| (x.stamp, x.x, x.y)), cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
+                    bus.put(&keys.robot_state(id), &d.state).await?;
+                    bus.put(&keys.robot_cmd(id), &d.cmd).await?;
+                }
+            }
+        }
+    }
+    drop(subs);
+    drop(tokens);
+    tracing::info!(dropped = ?bus.drops.snapshot(), "agent stopping");
+    Ok(())
+}
+
+/// Parses `1-4,7,9-10` into ids.
+pub fn parse_ids(s: &str) -> Result<Vec<u32>, String> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let a: u32 = a
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("`{part}`: expected a range like 1-4"))?;
+                let b: u32 = b
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("`{part}`: expected a range like 1-4"))?;
+                if a > b || b - a > 100_000 {
+                    return Err(format!(
+                        "`{part}`: a range from low to high, at most 100000 ids"
+                    ));
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(
+                part.parse()
+                    .map_err(|_| format!("`{part}`: expected a robot id"))?,
+            ),
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    if out.is_empty() {
+        return Err("no robot ids given".into());
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn id_lists_parse() {
+        assert_eq!(parse_ids("1-4,7").expect("ids"), vec![1, 2, 3, 4, 7]);
+        assert_eq!(parse_ids("3").expect("ids"), vec![3]);
+        assert!(parse_ids("4-1").is_err());
+        assert!(parse_ids("x").is_err());
+        assert!(parse_ids("").is_err());
+    }
+
+    fn pose(id: u32, stamp: f64, x: f64, y: f64) -> RobotPose {
+        RobotPose {
+            schema: SCHEMA,
+            stamp,
+            id,
+            x,
+            y,
+            theta: 0.0,
+            vx: 0.0,
+            vy: 0.0,
+            quality: 1.0,
+        }
+    }
+
+    fn robot() -> Robot {
+        Robot {
+            id: 1,
+            neighbours: vec![(2, 1.0)],
+            reference: None,
+            last_answered: 0.0,
+            mode: "waiting".into(),
+        }
+    }
+
+    #[test]
+    fn without_a_reference_the_robot_waits_and_stands() {
+        let mut r = robot();
+        let d = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 1.0, 0.0, 0.0),
+            1.0,
+            &Timeouts::default(),
+            0,
+        );
+        assert_eq!(d.state.mode, "waiting");
+        assert!(d.cmd.step_x == 0.0 && d.cmd.step_y == 0.0 && d.cmd.step_theta == 0.0);
+    }
+
+    #[test]
+    fn a_stale_own_pose_stops_the_robot() {
+        let mut r = robot();
+        r.reference = Some(Reference {
+            schema: SCHEMA,
+            stamp: 1.0,
+            group: "g".into(),
+            id: 1,
+            x: 1.0,
+            y: 0.0,
+            vx: 0.1,
+            vy: 0.0,
+        });
+        let d = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 1.0, 0.0, 0.0),
+            2.0,
+            &Timeouts::default(),
+            0,
+        );
+        assert_eq!(d.state.mode, "blind");
+        assert_eq!((d.cmd.step_x, d.cmd.step_y), (0.0, 0.0));
+        let d = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 2.0, 0.0, 0.0),
+            2.0,
+            &Timeouts::default(),
+            0,
+        );
+        assert_ne!(d.state.mode, "blind");
+        assert!(d.cmd.step_x > 0.0);
+    }
+
+    #[test]
+    fn a_missing_neighbour_degrades_and_leaves_the_sum() {
+        let mut r = robot();
+        r.reference = Some(Reference {
+            schema: SCHEMA,
+            stamp: 1.0,
+            group: "g".into(),
+            id: 1,
+            x: 0.0,
+            y: 0.0,
+            vx: 0.0,
+            vy: 0.0,
+        });
+        let d = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 1.0, 0.0, 0.0),
+            1.0,
+            &Timeouts::default(),
+            0,
+        );
+        assert_eq!(d.state.mode, "degraded");
+        assert!(d.state.neighbours_heard.is_empty());
+    }
+}

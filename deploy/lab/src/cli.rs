@@ -1,0 +1,186 @@
+//! The command line.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "lab",
+    version,
+    about = "socioform's launcher: the whole lab on one machine, one process per robot",
+    long_about = "socioform's launcher: the whole lab on one machine, one process per robot.\n\n\
+        `lab up` starts sim-world, virtual-center, one agent per robot (and vlm-server with \
+        --localization vision) as child processes. They are Zenoh peers on loopback: sim-world \
+        listens on tcp/127.0.0.1:PORT, the others connect to it; multicast scouting is off and no \
+        Zenoh router is needed. Their output is shown prefixed with their names and kept in \
+        OUT/lab.log. The run ends when sim-world ends the scenario; then the others are stopped \
+        and the report is summarised."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Start the whole lab for a scenario, wait for the run to end, print its report
+    ///
+    /// Exit status: 0 if sim-world ended the run normally and wrote its report and no other
+    /// process failed; 1 if a process failed or the report is missing; 2 for a bad
+    /// command line or scenario; 130 after Ctrl-C (SIGINT), 143 after SIGTERM.
+    ///
+    /// Ctrl-C stops sim-world first (it writes its outputs), waits up to 10 s for it, then
+    /// stops the others (SIGTERM, SIGKILL after 5 s). A second Ctrl-C kills everything at once.
+    Up(UpArgs),
+}
+
+/// How the robots are localized.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Localization {
+    /// sim-world publishes the robots' and obstacles' true poses (plus --pose-noise-m)
+    Truth,
+    /// vlm-server finds the markers in sim-world's rendered camera frames
+    Vision,
+}
+
+impl Localization {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Localization::Truth => "truth",
+            Localization::Vision => "vision",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct UpArgs {
+    /// Scenario file (TOML), e.g. deploy/scenarios/paper-fig10.toml
+    #[arg(long, value_name = "FILE")]
+    pub scenario: PathBuf,
+
+    /// Output directory (created if missing): sim-world's report.json, trajectories.csv,
+    /// trajectories.png, and lab.log with every process's output
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+
+    /// Simulated seconds per wall-clock second (2 runs twice as fast as real time)
+    #[arg(long, value_name = "K", default_value_t = 1.0, value_parser = positive)]
+    pub time_scale: f64,
+
+    /// Where the robots' poses come from
+    #[arg(long, value_enum, default_value_t = Localization::Truth)]
+    pub localization: Localization,
+
+    /// Directory holding sim-world, virtual-center, agent and vlm-server
+    /// [default: the directory lab itself is in]
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+
+    /// Zenoh key namespace: every key is under NS/
+    #[arg(long, value_name = "NS", default_value = "socioform", value_parser = namespace)]
+    pub namespace: String,
+
+    /// TCP port on 127.0.0.1 that sim-world listens on and the others connect to
+    /// [default: a free port]
+    #[arg(long, value_name = "P", value_parser = clap::value_parser!(u16).range(1..))]
+    pub port: Option<u16>,
+
+    /// Standard deviation of the noise sim-world adds to the published poses, in metres
+    /// [default: sim-world's]
+    #[arg(long, value_name = "S", value_parser = non_negative)]
+    pub pose_noise_m: Option<f64>,
+
+    /// A process other than sim-world that dies mid-run is reported but does not stop
+    /// the run nor fail it (for fault experiments)
+    #[arg(long)]
+    pub keep_going: bool,
+}
+
+fn number(s: &str) -> Result<f64, String> {
+    let x: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(format!("`{s}` is not a finite number"))
+    }
+}
+
+fn positive(s: &str) -> Result<f64, String> {
+    let x = number(s)?;
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("{x} is not positive"))
+    }
+}
+
+fn non_negative(s: &str) -> Result<f64, String> {
+    let x = number(s)?;
+    if x >= 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("{x} is negative"))
+    }
+}
+
+/// A Zenoh key prefix: non-empty chunks of plain characters separated by `/`.
+fn namespace(s: &str) -> Result<String, String> {
+    let bad = |c: char| c.is_whitespace() || c.is_control() || "*$?#".contains(c);
+    if s.is_empty() {
+        Err("the namespace is empty".into())
+    } else if s.split('/').any(str::is_empty) {
+        Err(format!(
+            "`{s}`: no empty chunks (no leading, trailing or double `/`)"
+        ))
+    } else if let Some(c) = s.chars().find(|&c| bad(c)) {
+        Err(format!(
+            "`{s}`: `{}` is not allowed in a key (no spaces, `*`, `$`, `?`, `#`)",
+            c.escape_default()
+        ))
+    } else {
+        Ok(s.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_cli_is_well_formed() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn defaults() {
+        let cli = Cli::try_parse_from(["lab", "up", "--scenario", "s.toml", "--out", "o"])
+            .expect("parses");
+        let Command::Up(up) = cli.command;
+        assert_eq!(up.time_scale, 1.0);
+        assert_eq!(up.localization, Localization::Truth);
+        assert_eq!(up.namespace, "socioform");
+        assert_eq!(up.port, None);
+        assert_eq!(up.pose_noise_m, None);
+        assert!(!up.keep_going);
+    }
+
+    #[test]
+    fn bad_values_are_refused() {
+        for bad in [
+            &["--time-scale", "0"][..],
+            &["--time-scale", "nan"],
+            &["--pose-noise-m", "-0.1"],
+            &["--port", "0"],
+            &["--namespace", "a b"],
+            &["--namespace", "a/*"],
+            &["--namespace", "/a"],
+            &["--localization", "gps"],
+        ] {
+            let mut args = vec!["lab", "up", "--scenario", "s.toml", "--out", "o"];
+            args.extend_from_slice(bad);
+            assert!(Cli::try_parse_from(&args).is_err(), "{bad:?} accepted");
+        }
+    }
+}

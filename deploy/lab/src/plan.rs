@@ -1,0 +1,253 @@
+//! Which programs `lab up` starts, in which order, with which flags.
+
+use std::ffi::OsString;
+use std::net::{Ipv4Addr, TcpListener};
+use std::path::{Path, PathBuf};
+
+use crate::cli::{Localization, UpArgs};
+use crate::supervisor::ProcSpec;
+
+pub const SIM_WORLD: &str = "sim-world";
+pub const VIRTUAL_CENTER: &str = "virtual-center";
+pub const AGENT: &str = "agent";
+pub const VLM_SERVER: &str = "vlm-server";
+
+/// The programs a run needs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Binaries {
+    pub sim_world: PathBuf,
+    pub virtual_center: PathBuf,
+    pub agent: PathBuf,
+    /// Only with `--localization vision`.
+    pub vlm_server: Option<PathBuf>,
+}
+
+/// The directory `lab` itself is in, where cargo puts the other binaries too.
+pub fn default_bin_dir() -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("cannot find lab's own path: {e}"))?;
+    exe.parent()
+        .map(Path::to_path_buf)
+        .ok_or_else(|| format!("{} has no directory", exe.display()))
+}
+
+/// Finds the binaries in `dir`; an error lists every one that is missing.
+pub fn find_binaries(dir: &Path, localization: Localization) -> Result<Binaries, String> {
+    let path = |name: &str| dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    let mut wanted = vec![SIM_WORLD, VIRTUAL_CENTER, AGENT];
+    if localization == Localization::Vision {
+        wanted.push(VLM_SERVER);
+    }
+    let missing: Vec<String> = wanted
+        .iter()
+        .map(|n| path(n))
+        .filter(|p| !p.is_file())
+        .map(|p| p.display().to_string())
+        .collect();
+    if !missing.is_empty() {
+        return Err(format!(
+            "missing {}: {}; build them with `cargo build --workspace` (or \
+             `cargo build --workspace --release` for target/release), or point --bin-dir at them",
+            if missing.len() == 1 {
+                "binary"
+            } else {
+                "binaries"
+            },
+            missing.join(", ")
+        ));
+    }
+    Ok(Binaries {
+        sim_world: path(SIM_WORLD),
+        virtual_center: path(VIRTUAL_CENTER),
+        agent: path(AGENT),
+        vlm_server: (localization == Localization::Vision).then(|| path(VLM_SERVER)),
+    })
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_port() -> std::io::Result<u16> {
+    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))?;
+    Ok(listener.local_addr()?.port())
+}
+
+/// A number as a flag value: `1` rather than `1.0` is fine for every parser.
+fn num(x: f64) -> String {
+    x.to_string()
+}
+
+/// The processes of a run, sim-world first (it is the main one: the run ends with it).
+pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> Vec<ProcSpec> {
+    let scenario = up.scenario.as_os_str();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let zenoh_peer = |args: &mut Vec<OsString>| {
+        args.extend(
+            [
+                "--connect",
+                endpoint.as_str(),
+                "--listen",
+                "tcp/127.0.0.1:0",
+                "--no-multicast-scouting",
+                "--namespace",
+                up.namespace.as_str(),
+            ]
+            .map(OsString::from),
+        );
+    };
+
+    let mut sim: Vec<OsString> = vec!["run".into(), "--scenario".into(), scenario.into()];
+    sim.extend(["--out".into(), up.out.as_os_str().into(), "--live".into()]);
+    sim.extend(["--time-scale".into(), num(up.time_scale).into()]);
+    if let Some(s) = up.pose_noise_m {
+        sim.extend(["--pose-noise-m".into(), num(s).into()]);
+    }
+    sim.extend([
+        "--localization".into(),
+        up.localization.as_str().into(),
+        "--listen".into(),
+        endpoint.clone().into(),
+        "--no-multicast-scouting".into(),
+        "--namespace".into(),
+        up.namespace.clone().into(),
+    ]);
+    let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
+
+    let mut vc: Vec<OsString> = vec!["--scenario".into(), scenario.into()];
+    zenoh_peer(&mut vc);
+    specs.push(ProcSpec::new(VIRTUAL_CENTER, &bins.virtual_center, vc));
+
+    if let Some(vlm_server) = &bins.vlm_server {
+        let mut vlm: Vec<OsString> = vec![
+            "--scenario".into(),
+            scenario.into(),
+            "--source".into(),
+            "zenoh".into(),
+        ];
+        zenoh_peer(&mut vlm);
+        specs.push(ProcSpec::new(VLM_SERVER, vlm_server, vlm));
+    }
+
+    for id in robot_ids {
+        let mut agent: Vec<OsString> = vec![
+            "--scenario".into(),
+            scenario.into(),
+            "--id".into(),
+            id.to_string().into(),
+        ];
+        zenoh_peer(&mut agent);
+        specs.push(ProcSpec::new(&format!("agent-{id}"), &bins.agent, agent));
+    }
+    specs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{Cli, Command};
+    use clap::Parser;
+
+    fn up(extra: &[&str]) -> UpArgs {
+        let mut args = vec!["lab", "up", "--scenario", "s.toml", "--out", "out/x"];
+        args.extend_from_slice(extra);
+        let Command::Up(up) = Cli::try_parse_from(args).expect("parses").command;
+        up
+    }
+
+    fn bins(vision: bool) -> Binaries {
+        Binaries {
+            sim_world: "/b/sim-world".into(),
+            virtual_center: "/b/virtual-center".into(),
+            agent: "/b/agent".into(),
+            vlm_server: vision.then(|| "/b/vlm-server".into()),
+        }
+    }
+
+    fn args(spec: &ProcSpec) -> String {
+        spec.args
+            .iter()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
+    #[test]
+    fn truth_runs_sim_world_the_center_and_one_agent_per_robot() {
+        let specs = processes(&up(&[]), &bins(false), &[1, 2, 7], 7447);
+        let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "sim-world",
+                "virtual-center",
+                "agent-1",
+                "agent-2",
+                "agent-7"
+            ]
+        );
+        assert_eq!(specs[0].program, PathBuf::from("/b/sim-world"));
+        assert_eq!(
+            args(&specs[0]),
+            "run --scenario s.toml --out out/x --live --time-scale 1 --localization truth \
+             --listen tcp/127.0.0.1:7447 --no-multicast-scouting --namespace socioform"
+        );
+        assert_eq!(
+            args(&specs[1]),
+            "--scenario s.toml --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:0 \
+             --no-multicast-scouting --namespace socioform"
+        );
+        assert_eq!(specs[4].program, PathBuf::from("/b/agent"));
+        assert_eq!(
+            args(&specs[4]),
+            "--scenario s.toml --id 7 --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:0 \
+             --no-multicast-scouting --namespace socioform"
+        );
+    }
+
+    #[test]
+    fn vision_adds_the_vlm_server_and_options_reach_sim_world() {
+        let up = up(&[
+            "--localization",
+            "vision",
+            "--time-scale",
+            "2.5",
+            "--pose-noise-m",
+            "0.01",
+            "--namespace",
+            "lab/a",
+        ]);
+        let specs = processes(&up, &bins(true), &[1], 9000);
+        let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["sim-world", "virtual-center", "vlm-server", "agent-1"]
+        );
+        assert_eq!(
+            args(&specs[0]),
+            "run --scenario s.toml --out out/x --live --time-scale 2.5 --pose-noise-m 0.01 \
+             --localization vision --listen tcp/127.0.0.1:9000 --no-multicast-scouting \
+             --namespace lab/a"
+        );
+        assert_eq!(
+            args(&specs[2]),
+            "--scenario s.toml --source zenoh --connect tcp/127.0.0.1:9000 \
+             --listen tcp/127.0.0.1:0 --no-multicast-scouting --namespace lab/a"
+        );
+    }
+
+    #[test]
+    fn missing_binaries_are_named_with_the_fix() {
+        let dir = std::env::temp_dir().join(format!("lab-plan-empty-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let err = find_binaries(&dir, Localization::Vision).expect_err("nothing there");
+        for name in ["sim-world", "virtual-center", "agent", "vlm-server"] {
+            assert!(err.contains(&dir.join(name).display().to_string()), "{err}");
+        }
+        assert!(err.contains("cargo build --workspace"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_free_port_can_be_bound() {
+        let port = free_port().expect("a port");
+        assert!(port > 0);
+        assert!(TcpListener::bind((Ipv4Addr::LOCALHOST, port)).is_ok());
+    }
+}

@@ -1,0 +1,255 @@
+//! The few lines `lab` prints about a run, read from sim-world's `report.json`.
+
+use std::path::Path;
+use std::time::{Duration, SystemTime};
+
+use serde_json::Value;
+
+/// The files sim-world writes into the output directory.
+pub const OUTPUTS: [&str; 3] = ["report.json", "trajectories.csv", "trajectories.png"];
+
+/// More formations than this are listed one per line.
+const INLINE_GROUPS: usize = 3;
+
+/// Reads `dir/report.json`, which must have been written at or after `not_before`.
+pub fn read(dir: &Path, not_before: SystemTime) -> Result<Value, String> {
+    let path = dir.join("report.json");
+    let meta = std::fs::metadata(&path)
+        .map_err(|e| format!("no report: cannot read {}: {e}", path.display()))?;
+    // A little slack for file systems with coarse timestamps.
+    let not_before = not_before
+        .checked_sub(Duration::from_secs(2))
+        .unwrap_or(not_before);
+    if meta.modified().is_ok_and(|m| m < not_before) {
+        return Err(format!(
+            "no report: {} is older than this run (left from an earlier one)",
+            path.display()
+        ));
+    }
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| format!("no report: cannot read {}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("invalid report {}: {e}", path.display()))
+}
+
+fn num(v: &Value, pointer: &str) -> Option<f64> {
+    v.pointer(pointer).and_then(Value::as_f64)
+}
+
+fn robot_pair(v: &Value) -> Option<String> {
+    let pair = v.pointer("/min_robot_distance/pair")?.as_array()?;
+    let ids: Vec<String> = pair
+        .iter()
+        .map(|id| id.as_u64().map(|i| format!("R{i}")))
+        .collect::<Option<_>>()?;
+    Some(ids.join("–"))
+}
+
+fn metres(x: Option<f64>) -> String {
+    x.map_or_else(|| "n/a".to_string(), |m| format!("{m:.3} m"))
+}
+
+/// One formation: a group with more than one member.
+struct Formation {
+    name: String,
+    members: Vec<String>,
+    rms_final: Option<f64>,
+}
+
+fn formations(v: &Value) -> Vec<Formation> {
+    let Some(groups) = v.get("groups").and_then(Value::as_array) else {
+        return Vec::new();
+    };
+    groups
+        .iter()
+        .filter_map(|g| {
+            let members: Vec<String> = g
+                .get("members")?
+                .as_array()?
+                .iter()
+                .map(|m| {
+                    m.as_u64()
+                        .map_or_else(|| m.to_string(), |i| format!("R{i}"))
+                })
+                .collect();
+            (members.len() > 1).then(|| Formation {
+                name: g
+                    .get("name")
+                    .and_then(Value::as_str)
+                    .unwrap_or("?")
+                    .to_string(),
+                members,
+                rms_final: num(g, "/formation_rms_final_m"),
+            })
+        })
+        .collect()
+}
+
+/// The summary, a line or a few; an error if the required fields are missing.
+pub fn summarize(v: &Value) -> Result<Vec<String>, String> {
+    let scenario = v
+        .get("scenario")
+        .and_then(Value::as_str)
+        .ok_or("invalid report: no `scenario`")?;
+    let robots = v
+        .get("robots_count")
+        .and_then(Value::as_u64)
+        .ok_or("invalid report: no `robots_count`")?;
+    let simulated = num(v, "/simulated_s").ok_or("invalid report: no `simulated_s`")?;
+
+    let mut head = format!("{scenario}: {robots} robots, {simulated:.1} s simulated");
+    match (num(v, "/min_robot_distance/value_m"), robot_pair(v)) {
+        (Some(d), Some(pair)) => head.push_str(&format!("; closest robots {d:.3} m ({pair})")),
+        (Some(d), None) => head.push_str(&format!("; closest robots {d:.3} m")),
+        (None, _) => head.push_str("; closest robots n/a"),
+    }
+    if v.get("min_obstacle_clearance").is_some_and(Value::is_null) {
+        head.push_str("; no obstacles");
+    } else {
+        head.push_str(&format!(
+            "; closest obstacle centre {}",
+            metres(num(v, "/min_obstacle_clearance/centre_distance_m"))
+        ));
+    }
+    match v.pointer("/body_overlaps/total").and_then(Value::as_u64) {
+        Some(n) => head.push_str(&format!("; overlaps {n}")),
+        None => head.push_str("; overlaps n/a"),
+    }
+    match v.get("reached").and_then(Value::as_u64) {
+        Some(n) => head.push_str(&format!("; goals {n}/{robots}")),
+        None => head.push_str("; goals n/a"),
+    }
+
+    let forms = formations(v);
+    let mut lines = Vec::new();
+    if forms.len() <= INLINE_GROUPS {
+        for f in &forms {
+            head.push_str(&format!(
+                "; formation \"{}\" final RMS {}",
+                f.name,
+                metres(f.rms_final)
+            ));
+        }
+        lines.push(head);
+    } else {
+        let worst = forms
+            .iter()
+            .filter_map(|f| f.rms_final.map(|r| (r, f.name.as_str())))
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        match worst {
+            Some((r, name)) => head.push_str(&format!(
+                "; {} formations, worst final RMS {r:.3} m (\"{name}\")",
+                forms.len()
+            )),
+            None => head.push_str(&format!("; {} formations", forms.len())),
+        }
+        lines.push(head);
+        for f in &forms {
+            lines.push(format!(
+                "  formation \"{}\" ({}): final RMS {}",
+                f.name,
+                f.members.join(", "),
+                metres(f.rms_final)
+            ));
+        }
+    }
+    Ok(lines)
+}
+
+/// Which of sim-world's outputs are in `dir`, as a line.
+pub fn outputs_line(dir: &Path) -> String {
+    let missing: Vec<&str> = OUTPUTS
+        .iter()
+        .copied()
+        .filter(|f| !dir.join(f).is_file())
+        .collect();
+    let mut line = format!(
+        "outputs in {}: {}, lab.log",
+        dir.display(),
+        OUTPUTS.join(", ")
+    );
+    if !missing.is_empty() {
+        line.push_str(&format!(" (missing: {})", missing.join(", ")));
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn fig10() -> Value {
+        json!({
+            "schema": "socioform.report/1",
+            "scenario": "paper-fig10",
+            "robots_count": 4,
+            "simulated_s": 75.9,
+            "min_robot_distance": { "value_m": 0.435_9, "t_s": 37.5, "pair": [3, 4] },
+            "min_obstacle_clearance": { "value_m": 0.031, "centre_distance_m": 0.381_429, "robot": 3, "obstacle": 1 },
+            "body_overlaps": { "robot_robot": 0, "robot_obstacle": 0, "total": 0 },
+            "reached": 4,
+            "groups": [
+                { "name": "formation", "members": [1, 2, 3], "formation_rms_final_m": 0.0 },
+                { "name": "r4", "members": [4], "formation_rms_final_m": 0.0 }
+            ]
+        })
+    }
+
+    #[test]
+    fn the_paper_scenario_reads_as_one_line() {
+        assert_eq!(
+            summarize(&fig10()),
+            Ok(vec![
+                "paper-fig10: 4 robots, 75.9 s simulated; closest robots 0.436 m (R3–R4); \
+                 closest obstacle centre 0.381 m; overlaps 0; goals 4/4; \
+                 formation \"formation\" final RMS 0.000 m"
+                    .to_string()
+            ])
+        );
+    }
+
+    #[test]
+    fn missing_parts_say_so() {
+        let v = json!({
+            "scenario": "solo",
+            "robots_count": 1,
+            "simulated_s": 3.0,
+            "min_robot_distance": null,
+            "min_obstacle_clearance": null,
+            "groups": []
+        });
+        assert_eq!(
+            summarize(&v),
+            Ok(vec![
+                "solo: 1 robots, 3.0 s simulated; closest robots n/a; no obstacles; overlaps n/a; goals n/a"
+                    .to_string()
+            ])
+        );
+    }
+
+    #[test]
+    fn many_formations_are_listed_one_per_line() {
+        let groups: Vec<Value> = (1..=4)
+            .map(|g| json!({ "name": format!("g{g}"), "members": [2 * g, 2 * g + 1], "formation_rms_final_m": 0.01 * g as f64 }))
+            .collect();
+        let mut v = fig10();
+        v["groups"] = Value::Array(groups);
+        let lines = summarize(&v).expect("summary");
+        assert_eq!(lines.len(), 5);
+        assert!(
+            lines[0].ends_with("; 4 formations, worst final RMS 0.040 m (\"g4\")"),
+            "{}",
+            lines[0]
+        );
+        assert_eq!(lines[1], "  formation \"g1\" (R2, R3): final RMS 0.010 m");
+    }
+
+    #[test]
+    fn a_report_without_the_basics_is_invalid() {
+        assert_eq!(
+            summarize(&json!({ "scenario": "x" })),
+            Err("invalid report: no `robots_count`".to_string())
+        );
+        assert!(summarize(&json!([])).is_err());
+    }
+}

@@ -1,0 +1,350 @@
+//! The live lab: `sim-world run --live`. The simulator stands in for the robots of
+//! a networked lab: it integrates the walking commands the `agent` processes send,
+//! publishes ground truth and (with `localization = truth`) the poses the vision
+//! module would, and drives the simulation clock on `<ns>/sim/clock` that every
+//! process follows.
+//!
+//! Each step of `dt` simulated seconds takes `dt / time_scale` wall seconds. At the
+//! start of step k the simulator publishes the clock, the truth and the poses of
+//! instant t_k; the agents answer with commands stamped `answers = t_k`; the
+//! simulator waits for those answers within the step's wall time (it never waits
+//! longer), then walks every robot for dt with its newest command. A robot whose
+//! newest command is older than `cmd_timeout` stands, as its own safety layer would.
+
+use std::collections::HashMap;
+use std::fs;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use socioform_core::scenario::Scenario;
+use socioform_core::social_force::Obstacle;
+use socioform_core::walking::StepCommand;
+use socioform_net::Bus;
+use socioform_wire::{Clock, Keys, ObstaclePose, RobotPose, RobotState, StepCmd, Truth, SCHEMA};
+use tokio::sync::Notify;
+
+use crate::bench::SplitMix;
+use crate::metrics::{Recorder, Report};
+use crate::plot;
+use crate::run::{trajectory_plot, write_json_atomic, TrajectoryWriter};
+use crate::world::World;
+
+/// Options of a live run.
+#[derive(Debug, Clone)]
+pub struct LiveOptions {
+    pub out: std::path::PathBuf,
+    /// Simulated seconds per wall second.
+    pub time_scale: f64,
+    /// Standard deviation of the position noise on published poses (m).
+    pub pose_noise_m: f64,
+    /// Standard deviation of the heading noise on published poses (degrees).
+    pub pose_noise_deg: f64,
+    /// How long to wait for every agent to be ready before starting anyway (wall s).
+    pub wait_for_lab: f64,
+    /// A robot with no command newer than this stands (simulated s).
+    pub cmd_timeout: f64,
+    /// "truth" (poses from ground truth) or "vision" (poses come from vlm-server).
+    pub localization: String,
+    pub plot: bool,
+    pub seed: u64,
+}
+
+#[derive(Default)]
+struct Inbox {
+    cmds: HashMap<u32, StepCmd>,
+    modes: HashMap<u32, String>,
+}
+
+fn gauss(rng: &mut SplitMix) -> f64 {
+    let u1 = rng.next_f64().max(1e-12);
+    let u2 = rng.next_f64();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Runs the scenario live until it ends or `shutdown` resolves, and writes the same
+/// outputs as the in-process run.
+pub async fn run_live(
+    bus: Bus,
+    keys: Keys,
+    scenario: Scenario,
+    opts: LiveOptions,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<Report> {
+    fs::create_dir_all(&opts.out).with_context(|| format!("create {}", opts.out.display()))?;
+    let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
+    let params = scenario.params.clone();
+    let inbox = Arc::new(Mutex::new(Inbox::default()));
+    let arrived = Arc::new(Notify::new());
+    let _token = bus.alive(&keys.alive("sim-world", "0")).await?;
+    let known: std::collections::HashSet<u32> = ids.iter().copied().collect();
+    let _cmd_sub = {
+        let (inbox, arrived, k, drops, known) = (
+            inbox.clone(),
+            arrived.clone(),
+            keys.clone(),
+            bus.drops.clone(),
+            known.clone(),
+        );
+        bus.subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |key, m| {
+            if k.id_at(key, 1) != Some(m.id) || !known.contains(&m.id) {
+                drops.drop_one("step-cmd", "unknown-id", key);
+                return;
+            }
+            if let Ok(mut g) = inbox.lock() {
+                if g.cmds.get(&m.id).is_none_or(|old| m.answers >= old.answers) {
+                    g.cmds.insert(m.id, m);
+                }
+            }
+            arrived.notify_one();
+        })
+        .await?
+    };
+    let _state_sub = {
+        let (inbox, known) = (inbox.clone(), known.clone());
+        bus.subscribe::<RobotState, _>(&keys.robot_state_all(), move |_, m| {
+            if known.contains(&m.id) {
+                if let Ok(mut g) = inbox.lock() {
+                    g.modes.insert(m.id, m.mode);
+                }
+            }
+        })
+        .await?
+    };
+
+    let mut world = World::new(scenario);
+    let mut recorder = Recorder::new(&world);
+    let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
+    let mut samples: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); ids.len()];
+    let mut rng = SplitMix::new(opts.seed);
+    let dt = world.scenario.dt;
+    let pace = Duration::from_secs_f64(dt / opts.time_scale);
+    let steps = (world.scenario.duration / dt).ceil() as u64;
+    let sample_every = ((world.scenario.sample_period / dt).round() as u64).max(1);
+    let paths_end = world.scenario.paths_end();
+    let settle = world.scenario.settle_time;
+    tokio::pin!(shutdown);
+
+    // Gather: publish the instant t = 0 until every agent has a reference and a pose.
+    let gather_until = Instant::now() + Duration::from_secs_f64(opts.wait_for_lab.max(0.0));
+    tracing::info!(robots = ids.len(), "waiting for the lab to gather");
+    let mut interrupted = false;
+    loop {
+        publish_instant(&bus, &keys, &world, &opts, &mut rng, false).await?;
+        let ready = inbox
+            .lock()
+            .map(|g| {
+                ids.iter().all(|id| {
+                    g.modes
+                        .get(id)
+                        .is_some_and(|m| m != "waiting" && m != "blind")
+                })
+            })
+            .unwrap_or(false);
+        if ready {
+            tracing::info!("every agent is ready; the clock starts");
+            break;
+        }
+        if Instant::now() >= gather_until {
+            let missing: Vec<u32> = inbox
+                .lock()
+                .map(|g| {
+                    ids.iter()
+                        .copied()
+                        .filter(|id| {
+                            g.modes
+                                .get(id)
+                                .is_none_or(|m| m == "waiting" || m == "blind")
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            tracing::warn!(?missing, "not every agent is ready; starting anyway");
+            break;
+        }
+        tokio::select! {
+            _ = &mut shutdown => { interrupted = true; break; }
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+        }
+    }
+
+    keep(&world, &mut samples);
+    csv.sample(&world)?;
+    let mut step = 0u64;
+    while !interrupted && step < steps {
+        let started = Instant::now();
+        let deadline = started + pace;
+        let t = world.t;
+        publish_instant(&bus, &keys, &world, &opts, &mut rng, true).await?;
+        // Wait for the answers to this instant, within the step's wall time.
+        loop {
+            let all = inbox
+                .lock()
+                .map(|g| {
+                    ids.iter()
+                        .all(|id| g.cmds.get(id).is_some_and(|c| c.answers >= t - 1e-9))
+                })
+                .unwrap_or(false);
+            if all {
+                break;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            tokio::select! {
+                _ = arrived.notified() => {}
+                _ = tokio::time::sleep(deadline - now) => {}
+                _ = &mut shutdown => { interrupted = true; break; }
+            }
+        }
+        if interrupted {
+            break;
+        }
+        let commands: Vec<StepCommand> = {
+            let g = inbox
+                .lock()
+                .map_err(|_| anyhow::anyhow!("inbox poisoned"))?;
+            ids.iter()
+                .map(|id| match g.cmds.get(id) {
+                    Some(c) if t - c.answers <= opts.cmd_timeout => StepCommand {
+                        step_x: c.step_x,
+                        step_y: c.step_y,
+                        step_theta: c.step_theta,
+                        period: c.period,
+                    }
+                    .saturated(&params),
+                    _ => StepCommand::stand(params.step_period),
+                })
+                .collect()
+        };
+        world.step_commanded(dt, &commands);
+        step += 1;
+        let sample = step % sample_every == 0;
+        recorder.observe(&world, sample);
+        if sample {
+            keep(&world, &mut samples);
+            csv.sample(&world)?;
+        }
+        if settle > 0.0 && world.t + 1e-9 >= paths_end && recorder.all_settled(world.t, settle) {
+            break;
+        }
+        let now = Instant::now();
+        if now < deadline {
+            tokio::select! {
+                _ = tokio::time::sleep(deadline - now) => {}
+                _ = &mut shutdown => { interrupted = true; }
+            }
+        }
+    }
+    if interrupted {
+        tracing::warn!(t = world.t, "stopped by a signal; writing what was run");
+    }
+    let _ = bus
+        .put(
+            &keys.sim_clock(),
+            &Clock {
+                schema: SCHEMA,
+                stamp: world.t,
+                time_scale: opts.time_scale,
+                running: false,
+            },
+        )
+        .await;
+    csv.sample(&world)?;
+    csv.finish()?;
+    let report = recorder.report(&world, "live", &opts.localization);
+    write_json_atomic(&opts.out.join("report.json"), &report)?;
+    if opts.plot {
+        let p = trajectory_plot(&world, &samples);
+        plot::trajectories_png(&p, &opts.out.join("trajectories.png"))
+            .context("draw trajectories.png")?;
+    }
+    tracing::info!(dropped = ?bus.drops.snapshot(), "run written to {}", opts.out.display());
+    Ok(report)
+}
+
+fn keep(world: &World, samples: &mut [Vec<(f64, f64, f64, f64)>]) {
+    for (k, r) in world.robots.iter().enumerate() {
+        samples[k].push((world.t, r.pose.x, r.pose.y, r.pose.theta));
+    }
+}
+
+/// Publishes the clock, every robot's truth and (with truth localization) pose, and
+/// the round obstacles, for the world's current instant.
+async fn publish_instant(
+    bus: &Bus,
+    keys: &Keys,
+    world: &World,
+    opts: &LiveOptions,
+    rng: &mut SplitMix,
+    running: bool,
+) -> anyhow::Result<()> {
+    let t = world.t;
+    bus.put(
+        &keys.sim_clock(),
+        &Clock {
+            schema: SCHEMA,
+            stamp: t,
+            time_scale: opts.time_scale,
+            running,
+        },
+    )
+    .await?;
+    for r in &world.robots {
+        let truth = Truth {
+            schema: SCHEMA,
+            stamp: t,
+            id: r.id,
+            x: r.pose.x,
+            y: r.pose.y,
+            theta: r.pose.theta,
+            vx: r.velocity.x,
+            vy: r.velocity.y,
+        };
+        bus.put(&keys.sim_truth(r.id), &truth).await?;
+    }
+    if opts.localization == "truth" {
+        for r in &world.robots {
+            let (nx, ny, nt) = if opts.pose_noise_m > 0.0 || opts.pose_noise_deg > 0.0 {
+                (
+                    gauss(rng) * opts.pose_noise_m,
+                    gauss(rng) * opts.pose_noise_m,
+                    gauss(rng) * opts.pose_noise_deg.to_radians(),
+                )
+            } else {
+                (0.0, 0.0, 0.0)
+            };
+            let pose = RobotPose {
+                schema: SCHEMA,
+                stamp: t,
+                id: r.id,
+                x: r.pose.x + nx,
+                y: r.pose.y + ny,
+                theta: socioform_core::geometry::wrap_angle(r.pose.theta + nt),
+                vx: r.perceived_velocity.x,
+                vy: r.perceived_velocity.y,
+                quality: 1.0,
+            };
+            bus.put(&keys.robot_pose(r.id), &pose).await?;
+        }
+        let every = (1.0 / world.scenario.dt).round().max(1.0) as u64;
+        let k = (t / world.scenario.dt).round() as u64;
+        if k % every == 0 || !running {
+            for (o, spec) in world.shapes().iter().zip(&world.scenario.obstacles) {
+                if let Obstacle::Circle { center, radius } = *o {
+                    let m = ObstaclePose {
+                        schema: SCHEMA,
+                        stamp: t,
+                        id: spec.id,
+                        x: center.x,
+                        y: center.y,
+                        radius,
+                    };
+                    bus.put(&keys.obstacle_pose(spec.id), &m).await?;
+                }
+            }
+        }
+    }
+    Ok(())
+}

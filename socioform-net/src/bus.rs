@@ -1,0 +1,108 @@
+//! Typed publishing and subscribing through the wire codec.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+
+use anyhow::anyhow;
+use socioform_wire::msg::Message;
+use socioform_wire::{decode, encode};
+use zenoh::bytes::Encoding;
+use zenoh::Session;
+
+/// Counts of dropped messages by (kind, cause), shared by a process's subscribers.
+#[derive(Debug, Clone, Default)]
+pub struct Drops {
+    counts: Arc<Mutex<BTreeMap<String, u64>>>,
+}
+
+impl Drops {
+    /// Counts one drop and logs it (the first of each cause, then every 1000th).
+    pub fn drop_one(&self, kind: &str, cause: &str, detail: &str) {
+        let key = format!("{kind}/{cause}");
+        let n = match self.counts.lock() {
+            Ok(mut g) => {
+                let e = g.entry(key.clone()).or_insert(0);
+                *e += 1;
+                *e
+            }
+            Err(_) => 0,
+        };
+        if n == 1 || n % 1000 == 0 {
+            tracing::warn!(dropped = n, "dropped {key}: {detail}");
+        }
+    }
+
+    pub fn total(&self) -> u64 {
+        self.counts.lock().map(|g| g.values().sum()).unwrap_or(0)
+    }
+
+    pub fn snapshot(&self) -> BTreeMap<String, u64> {
+        self.counts.lock().map(|g| g.clone()).unwrap_or_default()
+    }
+}
+
+/// A session with the process's drop counters.
+#[derive(Clone)]
+pub struct Bus {
+    pub session: Session,
+    pub drops: Drops,
+}
+
+impl Bus {
+    pub fn new(session: Session) -> Bus {
+        Bus {
+            session,
+            drops: Drops::default(),
+        }
+    }
+
+    /// Publishes a message as JSON.
+    pub async fn put<M: Message>(&self, key: &str, m: &M) -> anyhow::Result<()> {
+        self.session
+            .put(key, encode(m))
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(|e| anyhow!("put {key}: {e}"))
+    }
+
+    /// Subscribes to `key` (may be a pattern): every payload that decodes is given
+    /// to `f` with its key; every other one is counted as dropped.
+    pub async fn subscribe<M, F>(
+        &self,
+        key: &str,
+        f: F,
+    ) -> anyhow::Result<zenoh::pubsub::Subscriber<()>>
+    where
+        M: Message + Send + 'static,
+        F: Fn(&str, M) + Send + Sync + 'static,
+    {
+        let drops = self.drops.clone();
+        self.session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                if sample.kind() != zenoh::sample::SampleKind::Put {
+                    return;
+                }
+                let bytes = sample.payload().to_bytes();
+                match decode::<M>(&bytes) {
+                    Ok(m) => f(sample.key_expr().as_str(), m),
+                    Err(e) => drops.drop_one(
+                        M::KIND,
+                        e.cause(),
+                        &format!("{} on {}", e, sample.key_expr()),
+                    ),
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("subscribe {key}: {e}"))
+    }
+
+    /// Declares this process's liveliness token `<ns>/alive/<role>/<id>`.
+    pub async fn alive(&self, key: &str) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+        self.session
+            .liveliness()
+            .declare_token(key)
+            .await
+            .map_err(|e| anyhow!("liveliness token {key}: {e}"))
+    }
+}

@@ -1,0 +1,19 @@
+//! socioform's Zenoh plumbing, shared by every networked process:
+//!
+//! - [`args`]: the Zenoh arguments flattened into every binary's CLI
+//!   (`--config`, `--mode`, `--connect`, `--listen`, `--no-multicast-scouting`,
+//!   `--cfg`, `--namespace`) and the session they open;
+//! - [`clock`]: the clock a process follows — wall time, or the simulation clock
+//!   on `<ns>/sim/clock` once it has been heard;
+//! - [`bus`]: publishing and subscribing to typed messages through the wire codec,
+//!   counting what is dropped;
+//! - [`shutdown`]: SIGINT/SIGTERM as a future.
+
+pub mod args;
+pub mod bus;
+pub mod clock;
+pub mod shutdown;
+
+pub use args::ZenohArgs;
+pub use bus::{Bus, Drops};
+pub use clock::FollowedClock;

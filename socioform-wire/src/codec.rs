@@ -1,0 +1,158 @@
+//! The one codec: JSON (Zenoh encoding `application/json`).
+
+use thiserror::Error;
+
+use crate::msg::Message;
+use crate::SCHEMA;
+
+/// Largest JSON payload accepted (bytes).
+pub const MAX_JSON_BYTES: usize = 64 * 1024;
+
+/// Why a payload was refused.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum WireError {
+    #[error("payload of {len} bytes is over the {max}-byte limit")]
+    TooLarge { len: usize, max: usize },
+    #[error("malformed {kind}: {message}")]
+    Malformed { kind: &'static str, message: String },
+    #[error("schema version {found}, expected {expected}")]
+    WrongSchema { found: u32, expected: u32 },
+    #[error("field `{field}` is not finite")]
+    NonFinite { field: &'static str },
+    #[error("field `{field}` = {value} is out of range")]
+    OutOfRange { field: &'static str, value: f64 },
+}
+
+impl WireError {
+    /// A short name of the cause, for counters.
+    pub fn cause(&self) -> &'static str {
+        match self {
+            WireError::TooLarge { .. } => "too-large",
+            WireError::Malformed { .. } => "malformed",
+            WireError::WrongSchema { .. } => "wrong-schema",
+            WireError::NonFinite { .. } => "non-finite",
+            WireError::OutOfRange { .. } => "out-of-range",
+        }
+    }
+}
+
+/// `Ok` if `v` is finite.
+pub fn finite(field: &'static str, v: f64) -> Result<(), WireError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(WireError::NonFinite { field })
+    }
+}
+
+/// Encodes a message as JSON.
+pub fn encode<M: Message>(m: &M) -> Vec<u8> {
+    // Serialising plain structs of numbers and strings cannot fail; a non-finite
+    // number becomes `null`, which decode refuses.
+    serde_json::to_vec(m).unwrap_or_default()
+}
+
+/// Decodes and checks a message: size, JSON shape, schema version, finite numbers.
+pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, WireError> {
+    if bytes.len() > MAX_JSON_BYTES {
+        return Err(WireError::TooLarge {
+            len: bytes.len(),
+            max: MAX_JSON_BYTES,
+        });
+    }
+    // Read the version first so another version is named as such, not as a shape error.
+    #[derive(serde::Deserialize)]
+    struct Version {
+        schema: Option<serde_json::Value>,
+    }
+    if let Ok(Version { schema: Some(v) }) = serde_json::from_slice::<Version>(bytes) {
+        match v.as_u64() {
+            Some(s) if s == u64::from(SCHEMA) => {}
+            Some(s) => {
+                return Err(WireError::WrongSchema {
+                    found: s.min(u64::from(u32::MAX)) as u32,
+                    expected: SCHEMA,
+                })
+            }
+            None => {
+                return Err(WireError::Malformed {
+                    kind: M::KIND,
+                    message: format!("schema is {v}, not a number"),
+                })
+            }
+        }
+    }
+    let m: M = serde_json::from_slice(bytes).map_err(|e| WireError::Malformed {
+        kind: M::KIND,
+        message: e.to_string(),
+    })?;
+    m.check()?;
+    Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::*;
+
+    fn pose() -> RobotPose {
+        RobotPose {
+            schema: SCHEMA,
+            stamp: 1.5,
+            id: 3,
+            x: 1.0,
+            y: 2.0,
+            theta: 0.1,
+            vx: 0.1,
+            vy: 0.0,
+            quality: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_pose_round_trips() {
+        let p = pose();
+        let back: RobotPose = decode(&encode(&p)).expect("decodes");
+        assert_eq!(back, p);
+    }
+
+    #[test]
+    fn bad_payloads_are_refused_with_their_cause() {
+        assert_eq!(decode::<RobotPose>(b"{").unwrap_err().cause(), "malformed");
+        assert_eq!(
+            decode::<RobotPose>(br#"{"schema": 1, "stamp": "x"}"#)
+                .unwrap_err()
+                .cause(),
+            "malformed"
+        );
+        let mut v = serde_json::to_value(pose()).expect("json");
+        v["schema"] = 2.into();
+        assert_eq!(
+            decode::<RobotPose>(v.to_string().as_bytes())
+                .unwrap_err()
+                .cause(),
+            "wrong-schema"
+        );
+        let nan = encode(&RobotPose {
+            x: f64::NAN,
+            ..pose()
+        });
+        assert!(decode::<RobotPose>(&nan).is_err());
+        let huge =
+            br#"{"schema":1,"stamp":1,"id":1,"x":1e999,"y":0,"theta":0,"vx":0,"vy":0,"quality":1}"#;
+        assert!(decode::<RobotPose>(huge).is_err());
+        let q = encode(&RobotPose {
+            quality: 2.0,
+            ..pose()
+        });
+        assert_eq!(decode::<RobotPose>(&q).unwrap_err().cause(), "out-of-range");
+        let big = vec![b' '; MAX_JSON_BYTES + 1];
+        assert_eq!(decode::<RobotPose>(&big).unwrap_err().cause(), "too-large");
+        assert_eq!(
+            decode::<RobotPose>(br#"{"schema": "1"}"#)
+                .unwrap_err()
+                .cause(),
+            "malformed"
+        );
+    }
+}

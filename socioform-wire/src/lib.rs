@@ -1,0 +1,20 @@
+//! socioform's wire: the key expressions of SPEC §4, the JSON message types, and
+//! the one codec. This crate is the only place that knows the wire; field names
+//! are the public API. It has no Zenoh and no I/O, so every decoder is fuzzable
+//! alone.
+//!
+//! - [`keys`]: key expressions under a namespace.
+//! - [`msg`]: the message types, one per key group, each with `schema` and `stamp`.
+//! - [`codec`]: [`encode`] and [`decode`], which rejects what is malformed, of
+//!   another schema version, or not finite, with a typed [`WireError`].
+
+pub mod codec;
+pub mod keys;
+pub mod msg;
+
+pub use codec::{decode, encode, WireError, MAX_JSON_BYTES};
+pub use keys::Keys;
+pub use msg::*;
+
+/// The schema version of every message of this crate.
+pub const SCHEMA: u32 = 1;
