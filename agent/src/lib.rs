@@ -218,6 +218,10 @@ impl Robot {
     }
 }
 
+/// How far ahead of the followed clock (s) a stamp may be before it is dropped:
+/// clocks of different machines, and a simulation clock heard a little late.
+pub const FUTURE_TOLERANCE: f64 = 1.0;
+
 /// Options of a run.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -395,6 +399,25 @@ pub async fn run(
                 continue;
             }
         };
+        // A message stamped in the future of the followed clock is dropped (SPEC §4);
+        // one stored earlier that the clock has since left behind (a wall-clock
+        // stamp before the simulation clock was heard) gives way to any newer one.
+        let now = clock.now();
+        let future = |stamp: f64| stamp > now + FUTURE_TOLERANCE;
+        let stamp = match &event {
+            Event::Obstacle(m) => m.stamp,
+            Event::Reference(m) => m.stamp,
+            Event::State(m) => m.stamp,
+            Event::Pose(m) => m.stamp,
+        };
+        if future(stamp) {
+            bus.drops.drop_one(
+                "event",
+                "future-stamp",
+                &format!("stamp {stamp} is ahead of the clock ({now})"),
+            );
+            continue;
+        }
         match event {
             Event::Obstacle(m) => {
                 world.obstacles.insert(
@@ -407,7 +430,10 @@ pub async fn run(
             }
             Event::Reference(m) => {
                 if let Some(r) = robots.get_mut(&m.id) {
-                    if r.reference.as_ref().is_none_or(|old| m.stamp >= old.stamp) {
+                    if r.reference
+                        .as_ref()
+                        .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
+                    {
                         r.reference = Some(m);
                     }
                 }
@@ -423,7 +449,11 @@ pub async fn run(
             }
             Event::Pose(m) => {
                 let id = m.id;
-                if world.poses.get(&id).is_some_and(|old| m.stamp < old.stamp) {
+                if world
+                    .poses
+                    .get(&id)
+                    .is_some_and(|old| m.stamp < old.stamp && !future(old.stamp))
+                {
                     continue;
                 }
                 world.poses.insert(id, m.clone());

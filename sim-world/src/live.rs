@@ -78,6 +78,9 @@ pub async fn run_live(
     let arrived = Arc::new(Notify::new());
     let _token = bus.alive(&keys.alive("sim-world", "0")).await?;
     let known: std::collections::HashSet<u32> = ids.iter().copied().collect();
+    // The current simulated time, for the command subscriber: a command that
+    // answers an instant not yet published is dropped.
+    let now_bits = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));
     let _cmd_sub = {
         let (inbox, arrived, k, drops, known) = (
             inbox.clone(),
@@ -175,6 +178,7 @@ pub async fn run_live(
         let started = Instant::now();
         let deadline = started + pace;
         let t = world.t;
+        now_bits.store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
         publish_instant(&bus, &keys, &world, &opts, &mut rng, true).await?;
         // Wait for the answers to this instant, within the step's wall time.
         loop {

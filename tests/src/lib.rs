@@ -73,3 +73,317 @@ pub fn run(s: Scenario) -> Run {
         samples,
     }
 }
+
+/// The target directory: `CARGO_TARGET_DIR` at run time (relative to the
+/// workspace if relative), else `<workspace>/target`.
+pub fn target_dir() -> PathBuf {
+    match std::env::var_os("CARGO_TARGET_DIR") {
+        Some(dir) if !dir.is_empty() => {
+            let dir = PathBuf::from(dir);
+            if dir.is_absolute() {
+                dir
+            } else {
+                workspace().join(dir)
+            }
+        }
+        _ => workspace().join("target"),
+    }
+}
+
+/// The path of one of the workspace's binaries (`sim-world`, `agent`,
+/// `virtual-center`, `lab`), built once per test process: cargo builds
+/// `CARGO_BIN_EXE_*` only for the package under test.
+pub fn binary(name: &str) -> PathBuf {
+    static BUILT: std::sync::OnceLock<()> = std::sync::OnceLock::new();
+    BUILT.get_or_init(|| {
+        let cargo = std::env::var_os("CARGO")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from("cargo"));
+        let out = std::process::Command::new(&cargo)
+            .current_dir(workspace())
+            .args([
+                "build",
+                "-p",
+                "sim-world",
+                "-p",
+                "agent",
+                "-p",
+                "virtual-center",
+                "-p",
+                "lab",
+            ])
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.display()));
+        assert!(
+            out.status.success(),
+            "cargo build failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    });
+    let bin = target_dir()
+        .join("debug")
+        .join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    assert!(bin.is_file(), "no binary at {}", bin.display());
+    bin
+}
+
+/// A fresh empty directory under the system's temporary directory.
+pub fn scratch(tag: &str) -> PathBuf {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static COUNT: AtomicUsize = AtomicUsize::new(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let dir = std::env::temp_dir().join(format!(
+        "socioform-{tag}-{}-{nanos}-{}",
+        std::process::id(),
+        COUNT.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("create {}: {e}", dir.display()));
+    dir
+}
+
+/// A free TCP port on loopback.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("no free port: {e}"))
+}
+
+/// A live lab started process by process (as `lab up` does), for tests that need
+/// to reach into it: kill an agent, restart it, listen in. Everything is killed on
+/// drop.
+pub struct LiveLab {
+    pub scenario: PathBuf,
+    pub out: PathBuf,
+    pub port: u16,
+    pub namespace: String,
+    pub sim: std::process::Child,
+    pub others: Vec<(String, std::process::Child)>,
+}
+
+impl LiveLab {
+    /// Starts sim-world (listening), virtual-center and one agent per id.
+    pub fn start(scenario: &str, time_scale: f64, ids: &[u32], tag: &str) -> LiveLab {
+        let scenario = workspace()
+            .join("deploy/scenarios")
+            .join(format!("{scenario}.toml"));
+        let out = scratch(tag);
+        let port = free_port();
+        let namespace = format!("test-{tag}-{}", std::process::id());
+        let sim = std::process::Command::new(binary("sim-world"))
+            .args([
+                "run",
+                "--live",
+                "--no-plot",
+                "--time-scale",
+                &time_scale.to_string(),
+            ])
+            .arg("--scenario")
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out)
+            .args([
+                "--listen",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--no-multicast-scouting",
+                "--namespace",
+                &namespace,
+            ])
+            .stdout(log(&out, "sim-world"))
+            .stderr(log(&out, "sim-world.err"))
+            .spawn()
+            .unwrap_or_else(|e| panic!("start sim-world: {e}"));
+        let mut lab = LiveLab {
+            scenario,
+            out,
+            port,
+            namespace,
+            sim,
+            others: Vec::new(),
+        };
+        let vc = lab.spawn("virtual-center", &[]);
+        lab.others.push(("virtual-center".into(), vc));
+        for &id in ids {
+            let a = lab.spawn_agent(id);
+            lab.others.push((format!("agent-{id}"), a));
+        }
+        lab
+    }
+
+    fn spawn(&self, program: &str, extra: &[String]) -> std::process::Child {
+        let mut name = format!(
+            "{program}{}",
+            extra.last().map(|id| format!("-{id}")).unwrap_or_default()
+        );
+        while self.out.join(format!("{name}.log")).exists() {
+            name.push_str("-again");
+        }
+        std::process::Command::new(binary(program))
+            .arg("--scenario")
+            .arg(&self.scenario)
+            .args(extra)
+            .args(self.peer_args())
+            .stdout(log(&self.out, &name))
+            .stderr(log(&self.out, &format!("{name}.err")))
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {program}: {e}"))
+    }
+
+    /// The Zenoh flags of a peer of this lab.
+    pub fn peer_args(&self) -> Vec<String> {
+        vec![
+            "--connect".into(),
+            format!("tcp/127.0.0.1:{}", self.port),
+            "--listen".into(),
+            "tcp/127.0.0.1:0".into(),
+            "--no-multicast-scouting".into(),
+            "--namespace".into(),
+            self.namespace.clone(),
+        ]
+    }
+
+    /// Starts (or restarts) the agent of robot `id`.
+    pub fn spawn_agent(&self, id: u32) -> std::process::Child {
+        self.spawn("agent", &["--id".into(), id.to_string()])
+    }
+
+    /// The child named `name` (e.g. "agent-3").
+    pub fn child(&mut self, name: &str) -> &mut std::process::Child {
+        &mut self
+            .others
+            .iter_mut()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no {name}"))
+            .1
+    }
+
+    /// A Zenoh session of this lab's, for listening in.
+    pub async fn session(&self) -> zenoh::Session {
+        let mut c = zenoh::Config::default();
+        let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+            c.insert_json5(k, v).unwrap_or_else(|e| panic!("{k}: {e}"))
+        };
+        set(&mut c, "mode", "\"peer\"");
+        set(
+            &mut c,
+            "connect/endpoints",
+            &format!("[\"tcp/127.0.0.1:{}\"]", self.port),
+        );
+        set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]");
+        set(&mut c, "scouting/multicast/enabled", "false");
+        zenoh::open(c)
+            .await
+            .unwrap_or_else(|e| panic!("open session: {e}"))
+    }
+
+    /// Waits for sim-world to end the run (with a deadline) and reads its report.
+    pub fn wait_report(&mut self, deadline: std::time::Duration) -> serde_json::Value {
+        let start = std::time::Instant::now();
+        loop {
+            if let Some(status) = self
+                .sim
+                .try_wait()
+                .unwrap_or_else(|e| panic!("wait sim-world: {e}"))
+            {
+                assert!(
+                    status.success(),
+                    "sim-world failed: {status}; see {}",
+                    self.out.display()
+                );
+                break;
+            }
+            assert!(
+                start.elapsed() < deadline,
+                "the run did not end within {deadline:?}; see {}",
+                self.out.display()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        let text = std::fs::read_to_string(self.out.join("report.json"))
+            .unwrap_or_else(|e| panic!("report: {e}"));
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("report: {e}"))
+    }
+}
+
+fn log(dir: &std::path::Path, name: &str) -> std::process::Stdio {
+    std::fs::File::create(dir.join(format!("{name}.log")))
+        .map(std::process::Stdio::from)
+        .unwrap_or_else(|_| std::process::Stdio::null())
+}
+
+impl Drop for LiveLab {
+    fn drop(&mut self) {
+        let _ = self.sim.kill();
+        let _ = self.sim.wait();
+        for (_, c) in &mut self.others {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Trajectory samples from a `trajectories.csv`: (t rounded to 0.1 ms, id) → (x, y).
+pub fn read_trajectories(
+    path: &std::path::Path,
+) -> std::collections::BTreeMap<(i64, u32), (f64, f64)> {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    let mut out = std::collections::BTreeMap::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 5 {
+            continue;
+        }
+        let (Ok(t), Ok(id), Ok(x), Ok(y)) = (
+            f[0].parse::<f64>(),
+            f[1].parse::<u32>(),
+            f[2].parse::<f64>(),
+            f[3].parse::<f64>(),
+        ) else {
+            continue;
+        };
+        out.insert(((t * 1e4).round() as i64, id), (x, y));
+    }
+    out
+}
+
+/// The paper acceptance (issue: SPEC §3) on a report: no centre pair under 0.40 m,
+/// obstacle centre distance ≥ 0.35 m, final formation RMS ≤ 0.05 m, R4 within
+/// 0.10 m of (0, 0.6).
+pub fn assert_paper_acceptance(report: &serde_json::Value) {
+    let f = |p: &str| {
+        report
+            .pointer(p)
+            .and_then(|v| v.as_f64())
+            .unwrap_or_else(|| panic!("report has no {p}: {report}"))
+    };
+    let min = f("/min_robot_distance/value_m");
+    assert!(min >= 0.40, "closest robot centres {min} m");
+    let c = f("/min_obstacle_clearance/centre_distance_m");
+    assert!(c >= 0.35, "closest to the obstacle's centre {c} m");
+    let groups = report["groups"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no groups"));
+    let g = groups
+        .iter()
+        .find(|g| g["name"] == "formation")
+        .unwrap_or_else(|| panic!("no formation group"));
+    let rms = g["formation_rms_final_m"].as_f64().unwrap_or(f64::MAX);
+    assert!(rms <= 0.05, "final formation RMS {rms} m");
+    let robots = report["robots"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no robots"));
+    let r4 = robots
+        .iter()
+        .find(|r| r["id"] == 4)
+        .unwrap_or_else(|| panic!("no R4"));
+    let end = (
+        r4["end"][0].as_f64().unwrap_or(f64::MAX),
+        r4["end"][1].as_f64().unwrap_or(f64::MAX),
+    );
+    let d = ((end.0 - 0.0).powi(2) + (end.1 - 0.6).powi(2)).sqrt();
+    assert!(d <= 0.10, "R4 ends {d} m from (0, 0.6)");
+    assert_eq!(f("/body_overlaps/total"), 0.0, "body overlaps");
+}

@@ -17,6 +17,9 @@ use tokio::sync::Notify;
 pub struct Options {
     /// Publications per second in wall-clock mode.
     pub rate_hz: f64,
+    /// Wall seconds to listen for a simulation clock before publishing in wall
+    /// time, so a simulated lab never hears wall-time references.
+    pub wall_start_delay: f64,
 }
 
 /// Publishes the state and the references of every group at path time `t`,
@@ -96,7 +99,7 @@ pub async fn run(
                 publish_all(&bus, &keys, &scenario, t, t).await?;
             }
             _ = timer.tick() => {
-                if !clock.simulated() {
+                if !clock.simulated() && wall_now() - start_wall >= opts.wall_start_delay {
                     let now = wall_now();
                     publish_all(&bus, &keys, &scenario, now - start_wall, now).await?;
                 }

@@ -20,6 +20,9 @@ struct Cli {
     /// Publications per second when no simulation clock runs
     #[arg(long, default_value_t = 20.0)]
     rate: f64,
+    /// Wall seconds to listen for a simulation clock before publishing in wall time
+    #[arg(long, default_value_t = 1.0)]
+    wall_start_delay: f64,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -55,7 +58,10 @@ async fn main() -> ExitCode {
         let keys = cli.zenoh.keys()?;
         let session = cli.zenoh.open().await?;
         let bus = Bus::new(session.clone());
-        let opts = virtual_center::Options { rate_hz: cli.rate };
+        let opts = virtual_center::Options {
+            rate_hz: cli.rate,
+            wall_start_delay: cli.wall_start_delay,
+        };
         virtual_center::run(bus, keys, scenario, opts, socioform_net::shutdown::signal()).await?;
         let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
         anyhow::Ok(())

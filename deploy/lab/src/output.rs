@@ -60,7 +60,7 @@ impl Formatter {
             }
             Line::Child { index, text, .. } => {
                 let prefix = self.prefixes.get(*index).map_or("? | ", String::as_str);
-                let plain = format!("{prefix}{text}\n");
+                let plain = format!("{prefix}{}\n", strip_escapes(text));
                 let shown = if self.colour {
                     let c = COLOURS[*index % COLOURS.len()];
                     format!("\x1b[{c}m{prefix}\x1b[0m{text}\n")
@@ -71,6 +71,48 @@ impl Formatter {
             }
         }
     }
+}
+
+/// `text` without terminal escape sequences (colours, cursor moves), for the
+/// log and for a terminal-less standard output.
+pub fn strip_escapes(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.contains('\x1b') {
+        return text.into();
+    }
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c != '\x1b' {
+            out.push(c);
+            continue;
+        }
+        match chars.next() {
+            // CSI: parameters and intermediates, then one final byte in @..~.
+            Some('[') => {
+                for c in chars.by_ref() {
+                    if ('@'..='~').contains(&c) {
+                        break;
+                    }
+                }
+            }
+            // OSC: up to BEL or ESC \.
+            Some(']') => {
+                while let Some(c) = chars.next() {
+                    if c == '\x07' || (c == '\x1b' && chars.next_if_eq(&'\\').is_some()) {
+                        break;
+                    }
+                }
+            }
+            // nF: intermediates (space../), then a final byte, e.g. ESC ( B.
+            Some(c) if (' '..='/').contains(&c) => {
+                while chars.next_if(|c| (' '..='/').contains(c)).is_some() {}
+                chars.next();
+            }
+            // Any other two-character escape.
+            _ => {}
+        }
+    }
+    out.into()
 }
 
 /// Writes lines to the terminal and the log, ignoring a closed terminal.
@@ -180,6 +222,17 @@ mod tests {
         assert_eq!(target, Target::Stdout);
         assert_eq!(shown, "\x1b[33mbb | \x1b[0mhi\n");
         assert_eq!(plain, "bb | hi\n");
+    }
+
+    #[test]
+    fn escape_codes_stay_out_of_the_log() {
+        let coloured =
+            "\x1b[2m2026-12-13T02:02:20Z\x1b[0m \x1b[32m INFO\x1b[0m \x1b]0;title\x07ready\x1b(B";
+        assert_eq!(strip_escapes(coloured), "2026-12-13T02:02:20Z  INFO ready");
+        assert_eq!(strip_escapes("plain – text"), "plain – text");
+        assert_eq!(strip_escapes("cut \x1b["), "cut ");
+        let f = Formatter::new(&["a"], false);
+        assert_eq!(f.format(&child(0, "\x1b[31mred\x1b[0m")).1, "a | red\n");
     }
 
     #[test]

@@ -245,6 +245,34 @@ mod tests {
     }
 
     #[test]
+    fn a_report_from_an_earlier_run_or_broken_json_is_refused() {
+        let dir = std::env::temp_dir().join(format!("lab-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("report.json");
+        let now = SystemTime::now();
+        assert!(read(&dir, now)
+            .expect_err("none yet")
+            .starts_with("no report"));
+        std::fs::write(&path, "{\"scenario\": ").expect("write");
+        assert!(read(&dir, now)
+            .expect_err("broken")
+            .starts_with("invalid report"));
+        std::fs::write(&path, fig10().to_string()).expect("write");
+        assert_eq!(read(&dir, now), Ok(fig10()));
+        let hour_ago = now - Duration::from_secs(3600);
+        std::fs::File::options()
+            .write(true)
+            .open(&path)
+            .and_then(|f| f.set_modified(hour_ago))
+            .expect("set mtime");
+        assert!(read(&dir, now)
+            .expect_err("stale")
+            .contains("older than this run"));
+        assert!(outputs_line(&dir).ends_with("(missing: trajectories.csv, trajectories.png)"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn a_report_without_the_basics_is_invalid() {
         assert_eq!(
             summarize(&json!({ "scenario": "x" })),

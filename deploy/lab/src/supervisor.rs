@@ -54,6 +54,8 @@ pub struct ProcSpec {
     pub name: String,
     pub program: PathBuf,
     pub args: Vec<OsString>,
+    /// Set in its environment, on top of `lab`'s own.
+    pub env: Vec<(OsString, OsString)>,
 }
 
 impl ProcSpec {
@@ -66,6 +68,7 @@ impl ProcSpec {
             name: name.to_string(),
             program: program.into(),
             args: args.into_iter().map(Into::into).collect(),
+            env: Vec::new(),
         }
     }
 }
@@ -257,6 +260,15 @@ impl Proc {
     }
 }
 
+/// An exit that a process asked to stop may well have: 0, or death by the
+/// signal sent (some programs exit 128 + the signal number instead).
+fn stopped_as_asked(exit: Exit) -> bool {
+    matches!(
+        exit,
+        Exit::Code(0) | Exit::Code(143) | Exit::Signal(libc::SIGTERM) | Exit::Signal(libc::SIGKILL)
+    )
+}
+
 /// Sends `sig` to the process group `pgid`. A group that is already gone is fine.
 fn signal_group(pgid: i32, sig: i32) {
     if pgid <= 1 {
@@ -405,21 +417,31 @@ impl Supervisor {
                 self.say(format!("{name} {exit}")).await;
                 self.stop_rest().await;
             }
-            Phase::StoppingMain | Phase::StoppingRest | Phase::Killing => {
-                self.say(format!("{name} {exit}")).await;
+            Phase::StoppingMain => {
+                self.say(format!(
+                    "{name} {exit} while {} was stopping",
+                    self.main_name()
+                ))
+                .await;
+            }
+            // What a stopped process is expected to do goes without saying.
+            Phase::StoppingRest | Phase::Killing if stopped_as_asked(exit) => {}
+            Phase::StoppingRest | Phase::Killing => {
+                self.say(format!("{name} {exit} when stopped")).await;
             }
         }
     }
 
     async fn on_stop(&mut self, stop: Stop) {
         let sig = stop.signal_name();
-        if self.stopped_by.is_some() || self.phase == Phase::Killing {
+        let again = self.stopped_by.is_some();
+        self.stopped_by.get_or_insert(stop);
+        if again || self.phase == Phase::Killing {
             self.say(format!("got {sig} again: killing everyone now"))
                 .await;
             self.kill_all();
             return;
         }
-        self.stopped_by = Some(stop);
         match self.phase {
             Phase::Running => {
                 let text = format!(
@@ -576,6 +598,7 @@ async fn relay<R: AsyncRead + Unpin>(
 fn command(spec: &ProcSpec) -> Command {
     let mut cmd = Command::new(&spec.program);
     cmd.args(&spec.args)
+        .envs(spec.env.iter().map(|(k, v)| (k, v)))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -702,6 +725,10 @@ pub async fn run(
                 sup.on_deadline().await;
             }
         }
+    }
+
+    if sup.phase != Phase::Running && !sup.procs.iter().any(Proc::live) {
+        sup.say("all processes have ended".into()).await;
     }
 
     // Every child is reaped; wait for their output to end. A pipe still open

@@ -85,7 +85,14 @@ pub fn up(args: UpArgs) -> ExitCode {
         }
     };
 
-    let specs = plan::processes(&args, &bins, &ids, port);
+    let colour = std::io::stdout().is_terminal();
+    let mut specs = plan::processes(&args, &bins, &ids, port);
+    if !colour {
+        // Their output ends up in a pipe or a file: no escape codes (tracing honours NO_COLOR).
+        for s in &mut specs {
+            s.env.push(("NO_COLOR".into(), "1".into()));
+        }
+    }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -112,7 +119,7 @@ pub fn up(args: UpArgs) -> ExitCode {
     ));
     let started = SystemTime::now();
     let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
-    let formatter = Formatter::new(&names, std::io::stdout().is_terminal());
+    let formatter = Formatter::new(&names, colour);
     let opts = Options {
         main: 0,
         keep_going: args.keep_going,

@@ -1,0 +1,281 @@
+//! The lab as separate processes over real Zenoh sessions on loopback.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use socioform_tests::{
+    assert_paper_acceptance, binary, read_trajectories, run, scenario, scratch, workspace, LiveLab,
+};
+use socioform_wire::{
+    decode, Clock, Message, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, Truth, VcState,
+};
+
+fn check<M: Message>(bytes: &[u8]) -> Result<u32, String> {
+    decode::<M>(bytes)
+        .map(|m| m.schema())
+        .map_err(|e| e.to_string())
+}
+
+/// Every key of SPEC §4 that exists so far carries payloads that decode, with the
+/// schema version, and every process holds its liveliness token.
+#[tokio::test(flavor = "multi_thread")]
+async fn every_key_carries_payloads_that_decode_during_a_live_run() {
+    let lab = LiveLab::start("paper-fig10", 4.0, &[1, 2, 3, 4], "keys");
+    let ns = lab.namespace.clone();
+    let session = lab.session().await;
+    let seen: Arc<Mutex<BTreeMap<String, usize>>> = Arc::default();
+    let bad: Arc<Mutex<Vec<String>>> = Arc::default();
+    let (s2, b2, ns2) = (seen.clone(), bad.clone(), ns.clone());
+    let _sub = session
+        .declare_subscriber(format!("{ns}/**"))
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str().to_string();
+            let rest = key
+                .strip_prefix(&format!("{ns2}/"))
+                .unwrap_or("")
+                .to_string();
+            let parts: Vec<&str> = rest.split('/').collect();
+            let bytes = sample.payload().to_bytes();
+            let (group, result) = match parts.as_slice() {
+                ["vlm", "robot", _, "pose"] => ("vlm/robot/*/pose", check::<RobotPose>(&bytes)),
+                ["vlm", "obstacle", _, "pose"] => {
+                    ("vlm/obstacle/*/pose", check::<ObstaclePose>(&bytes))
+                }
+                ["vc", _, "state"] => ("vc/*/state", check::<VcState>(&bytes)),
+                ["vc", _, "ref", _] => ("vc/*/ref/*", check::<Reference>(&bytes)),
+                ["robot", _, "state"] => ("robot/*/state", check::<RobotState>(&bytes)),
+                ["robot", _, "cmd"] => ("robot/*/cmd", check::<StepCmd>(&bytes)),
+                ["sim", "robot", _, "truth"] => ("sim/robot/*/truth", check::<Truth>(&bytes)),
+                ["sim", "clock"] => ("sim/clock", check::<Clock>(&bytes)),
+                _ => ("other", Err(format!("unexpected key {key}"))),
+            };
+            let encoding = sample.encoding().to_string();
+            match result {
+                Ok(1) if encoding.starts_with("application/json") => {
+                    *s2.lock()
+                        .expect("lock")
+                        .entry(group.to_string())
+                        .or_default() += 1;
+                }
+                Ok(v) => b2
+                    .lock()
+                    .expect("lock")
+                    .push(format!("{key}: schema {v}, encoding {encoding}")),
+                Err(e) => b2.lock().expect("lock").push(format!("{key}: {e}")),
+            }
+        })
+        .await
+        .expect("subscribe");
+    let alive: Arc<Mutex<BTreeSet<String>>> = Arc::default();
+    let a2 = alive.clone();
+    let _tokens = session
+        .liveliness()
+        .declare_subscriber(format!("{ns}/alive/**"))
+        .history(true)
+        .callback(move |s| {
+            if s.kind() == zenoh::sample::SampleKind::Put {
+                a2.lock()
+                    .expect("lock")
+                    .insert(s.key_expr().as_str().to_string());
+            }
+        })
+        .await
+        .expect("liveliness");
+    let groups = [
+        "vlm/robot/*/pose",
+        "vlm/obstacle/*/pose",
+        "vc/*/state",
+        "vc/*/ref/*",
+        "robot/*/state",
+        "robot/*/cmd",
+        "sim/robot/*/truth",
+        "sim/clock",
+    ];
+    let tokens: Vec<String> = [
+        "sim-world/0",
+        "virtual-center/0",
+        "agent/1",
+        "agent/2",
+        "agent/3",
+        "agent/4",
+    ]
+    .iter()
+    .map(|t| format!("{ns}/alive/{t}"))
+    .collect();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let done = {
+            let s = seen.lock().expect("lock");
+            let a = alive.lock().expect("lock");
+            groups.iter().all(|g| s.get(*g).copied().unwrap_or(0) >= 5)
+                && tokens.iter().all(|t| a.contains(t))
+        };
+        if done {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "not every key seen within 60 s: {:?}, tokens {:?}, bad {:?}",
+            seen.lock().expect("lock"),
+            alive.lock().expect("lock"),
+            bad.lock().expect("lock")
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let bad = bad.lock().expect("lock").clone();
+    assert!(bad.is_empty(), "payloads that did not decode: {bad:?}");
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+}
+
+/// An agent killed with SIGKILL loses its token within 1 s; restarted, it rejoins
+/// and the run still meets the paper acceptance.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_killed_agent_disappears_within_a_second_and_rejoins_when_restarted() {
+    let mut lab = LiveLab::start("paper-fig10", 2.0, &[1, 2, 3, 4], "liveliness");
+    let ns = lab.namespace.clone();
+    let session = lab.session().await;
+    let clock = Arc::new(Mutex::new(0.0f64));
+    let c2 = clock.clone();
+    let _clock = session
+        .declare_subscriber(format!("{ns}/sim/clock"))
+        .callback(move |s| {
+            if let Ok(c) = decode::<Clock>(&s.payload().to_bytes()) {
+                *c2.lock().expect("lock") = c.stamp;
+            }
+        })
+        .await
+        .expect("clock");
+    let events: Arc<Mutex<Vec<(bool, Instant)>>> = Arc::default();
+    let e2 = events.clone();
+    let key = format!("{ns}/alive/agent/3");
+    let _tokens = session
+        .liveliness()
+        .declare_subscriber(&key)
+        .history(true)
+        .callback(move |s| {
+            e2.lock()
+                .expect("lock")
+                .push((s.kind() == zenoh::sample::SampleKind::Put, Instant::now()));
+        })
+        .await
+        .expect("liveliness");
+    let wait_for = |what: &str, limit: Duration, f: &dyn Fn() -> bool| {
+        let start = Instant::now();
+        while !f() {
+            assert!(start.elapsed() < limit, "{what} not within {limit:?}");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    };
+    wait_for("the clock at 12 s", Duration::from_secs(60), &|| {
+        *clock.lock().expect("lock") >= 12.0
+    });
+    wait_for("agent 3's token", Duration::from_secs(5), &|| {
+        events.lock().expect("lock").iter().any(|e| e.0)
+    });
+
+    let killed = Instant::now();
+    lab.child("agent-3").kill().expect("SIGKILL agent 3");
+    let _ = lab.child("agent-3").wait();
+    wait_for("the token's deletion", Duration::from_secs(5), &|| {
+        events
+            .lock()
+            .expect("lock")
+            .iter()
+            .any(|e| !e.0 && e.1 >= killed)
+    });
+    let gone = events
+        .lock()
+        .expect("lock")
+        .iter()
+        .find(|e| !e.0 && e.1 >= killed)
+        .map(|e| e.1 - killed);
+    let gone = gone.expect("deletion seen");
+    println!(
+        "agent 3's token disappeared {:.0} ms after SIGKILL",
+        gone.as_secs_f64() * 1e3
+    );
+    assert!(gone <= Duration::from_secs(1), "token gone after {gone:?}");
+
+    std::thread::sleep(Duration::from_secs(2));
+    let restarted = Instant::now();
+    let child = lab.spawn_agent(3);
+    *lab.child("agent-3") = child;
+    wait_for("the token's return", Duration::from_secs(10), &|| {
+        events
+            .lock()
+            .expect("lock")
+            .iter()
+            .any(|e| e.0 && e.1 >= restarted)
+    });
+    let report = lab.wait_report(Duration::from_secs(180));
+    assert_paper_acceptance(&report);
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+}
+
+/// `lab up` runs the paper scenario as separate processes at time scale 4: it meets
+/// the paper acceptance, and its trajectories stay within 0.15 m of the in-process
+/// run's at every sample.
+#[test]
+fn lab_up_paper_meets_the_acceptance_and_follows_the_in_process_run() {
+    let out = scratch("lab-up");
+    let status = std::process::Command::new(binary("lab"))
+        .args(["up", "--time-scale", "4"])
+        .arg("--scenario")
+        .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
+        .arg("--out")
+        .arg(&out)
+        .stdout(
+            std::fs::File::create(out.join("lab-stdout.log"))
+                .map(std::process::Stdio::from)
+                .expect("log"),
+        )
+        .status()
+        .expect("run lab");
+    assert!(
+        status.success(),
+        "lab up failed: {status}; see {}",
+        out.display()
+    );
+    let text = std::fs::read_to_string(out.join("report.json")).expect("report");
+    let report: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert_eq!(report["mode"], "live");
+    assert_paper_acceptance(&report);
+
+    let live = read_trajectories(&out.join("trajectories.csv"));
+    let reference = run(scenario("paper-fig10"));
+    let mut compared = 0;
+    let mut worst: (f64, i64, u32) = (0.0, 0, 0);
+    for (k, samples) in reference.samples.iter().enumerate() {
+        let id = reference.world.robots[k].id;
+        for (t, pose) in samples {
+            let key = ((t * 1e4).round() as i64, id);
+            let Some(&(x, y)) = live.get(&key) else {
+                continue;
+            };
+            let d = ((x - pose.x).powi(2) + (y - pose.y).powi(2)).sqrt();
+            compared += 1;
+            if d > worst.0 {
+                worst = (d, key.0, id);
+            }
+        }
+    }
+    let expected: usize = reference.samples.iter().map(Vec::len).sum();
+    println!(
+        "compared {compared} samples of {expected}; largest gap {:.4} m (R{} at t = {:.1} s)",
+        worst.0,
+        worst.2,
+        worst.1 as f64 / 1e4
+    );
+    assert!(
+        compared as f64 >= 0.95 * expected as f64,
+        "only {compared} of {expected} samples in common"
+    );
+    assert!(
+        worst.0 <= 0.15,
+        "live run {:.3} m off the in-process run (R{} at t = {:.1} s)",
+        worst.0,
+        worst.2,
+        worst.1 as f64 / 1e4
+    );
+}
