@@ -370,6 +370,12 @@ pub async fn run(
         );
     }
     drop(tx);
+    let mut publishers = HashMap::new();
+    for &id in &opts.ids {
+        let cmd = bus.publisher(&keys.robot_cmd(id)).await?;
+        let state = bus.publisher(&keys.robot_state(id)).await?;
+        publishers.insert(id, (cmd, state));
+    }
     tracing::info!(robots = ?opts.ids, "agent running");
 
     let min_gap = 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999;
@@ -392,8 +398,10 @@ pub async fn run(
                         if before != r.mode {
                             tracing::warn!(robot = r.id, "mode {} -> {}", before, r.mode);
                         }
-                        bus.put(&keys.robot_state(r.id), &d.state).await?;
-                        bus.put(&keys.robot_cmd(r.id), &d.cmd).await?;
+                        if let Some((cmd, state)) = publishers.get(&r.id) {
+                            bus.send(cmd, &d.cmd).await?;
+                            bus.send(state, &d.state).await?;
+                        }
                     }
                 }
                 continue;
@@ -474,8 +482,11 @@ pub async fn run(
                         tracing::info!(robot = id, "mode {} -> {}", before, r.mode);
                     }
                     tracing::debug!(robot = id, stamp = m.stamp, reference = ?r.reference.as_ref().map(|x| (x.stamp, x.x, x.y)), cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
-                    bus.put(&keys.robot_state(id), &d.state).await?;
-                    bus.put(&keys.robot_cmd(id), &d.cmd).await?;
+                    // The command first: it is what the robot waits for.
+                    if let Some((cmd, state)) = publishers.get(&id) {
+                        bus.send(cmd, &d.cmd).await?;
+                        bus.send(state, &d.state).await?;
+                    }
                 }
             }
         }

@@ -13,6 +13,7 @@
 
 pub mod bench;
 pub mod grid;
+pub mod latency;
 pub mod live;
 pub mod metrics;
 pub mod plot;

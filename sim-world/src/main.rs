@@ -64,6 +64,22 @@ enum Command {
         #[command(flatten)]
         zenoh: socioform_net::ZenohArgs,
     },
+    /// End-to-end latency over Zenoh on loopback: pose published → answering command
+    /// received, beside a raw Zenoh round trip; one JSON line per robot count
+    BenchLatency {
+        /// Robot counts (all hosted by one agent process), comma separated
+        #[arg(long, value_delimiter = ',', default_value = "4,100")]
+        robots: Vec<usize>,
+        /// Poses per second per robot
+        #[arg(long, default_value_t = 10.0)]
+        rate: f64,
+        /// Seconds measured per count
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// The agent binary (default: beside this one)
+        #[arg(long)]
+        agent: Option<PathBuf>,
+    },
     /// The hall benchmark: one JSON line per size on standard output
     Bench {
         /// Robot counts, comma separated
@@ -194,6 +210,28 @@ fn main() -> ExitCode {
                 println!("  outputs: {}", out.display());
             })
         }
+        Command::BenchLatency {
+            robots,
+            rate,
+            seconds,
+            agent,
+        } => (|| {
+            let agent = match agent {
+                Some(a) => a,
+                None => std::env::current_exe()?.with_file_name("agent"),
+            };
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()?;
+            let lines = rt.block_on(sim_world::latency::bench_latency(
+                &robots, rate, seconds, &agent,
+            ))?;
+            for l in lines {
+                println!("{}", serde_json::to_string(&l)?);
+            }
+            Ok(())
+        })(),
         Command::Bench {
             agents,
             steps,

@@ -7,6 +7,7 @@ use anyhow::anyhow;
 use socioform_wire::msg::Message;
 use socioform_wire::{decode, encode};
 use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
 use zenoh::Session;
 
 /// Counts of dropped messages by (kind, cause), shared by a process's subscribers.
@@ -41,7 +42,10 @@ impl Drops {
     }
 }
 
-/// A session with the process's drop counters.
+/// A session with the process's drop counters. Every message is published with
+/// congestion control `Block`: a burst (a hundred robots' poses at once) waits for
+/// room in the queue instead of being dropped; a link that stays blocked is a dead
+/// link, which the lease (1 s) ends.
 #[derive(Clone)]
 pub struct Bus {
     pub session: Session,
@@ -61,8 +65,32 @@ impl Bus {
         self.session
             .put(key, encode(m))
             .encoding(Encoding::APPLICATION_JSON)
+            .congestion_control(CongestionControl::Block)
             .await
             .map_err(|e| anyhow!("put {key}: {e}"))
+    }
+
+    /// A publisher declared once for a key that is published often: cheaper per
+    /// message than [`Bus::put`], which resolves the key each time.
+    pub async fn publisher(&self, key: &str) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+        self.session
+            .declare_publisher(key.to_string())
+            .encoding(Encoding::APPLICATION_JSON)
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(|e| anyhow!("publisher {key}: {e}"))
+    }
+
+    /// Publishes a message through a declared publisher.
+    pub async fn send<M: Message>(
+        &self,
+        publisher: &zenoh::pubsub::Publisher<'static>,
+        m: &M,
+    ) -> anyhow::Result<()> {
+        publisher
+            .put(encode(m))
+            .await
+            .map_err(|e| anyhow!("put {}: {e}", publisher.key_expr()))
     }
 
     /// Subscribes to `key` (may be a pattern): every payload that decodes is given

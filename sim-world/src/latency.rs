@@ -1,0 +1,392 @@
+//! The end-to-end latency benchmark over Zenoh on loopback (`sim-world
+//! bench-latency`): this process publishes, at a rate, a reference and a pose for
+//! each of N robots; one `agent --ids 1-N` process answers each pose with a
+//! command; the latency is the time from publishing a pose until the command that
+//! answers it arrives here. The baseline, measured in the same run, is a raw Zenoh
+//! round trip (ping-pong between two sessions over loopback TCP) with a payload of
+//! the same size, plus the control step's own time.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context};
+use serde::Serialize;
+use socioform_core::consensus::NeighbourError;
+use socioform_core::control::{self, Inputs, OtherRobot};
+use socioform_core::scenario::Scenario;
+use socioform_core::virtual_structure::Reference as CoreReference;
+use socioform_core::{Pose, Vec2};
+use socioform_net::clock::wall_now;
+use socioform_net::Bus;
+use socioform_wire::{encode, Keys, Reference, RobotPose, StepCmd, SCHEMA};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LatencyLine {
+    pub bench: &'static str,
+    pub robots: usize,
+    pub rate_hz: f64,
+    pub samples: usize,
+    pub lost: usize,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub raw_rtt_p50_ms: f64,
+    pub raw_rtt_p99_ms: f64,
+    pub control_step_us: f64,
+    /// p99 over (2 × raw round trip p99 + control step time): ≤ 1 meets the target.
+    pub ratio_to_target: f64,
+    pub agent_rss_mib: f64,
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let k = ((v.len() - 1) as f64 * q).round() as usize;
+    v[k]
+}
+
+fn zenoh_config(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let mut set = |k: &str, v: String| c.insert_json5(k, &v).map_err(|e| anyhow!("{k}: {e}"));
+    set("mode", "\"peer\"".into())?;
+    set("scouting/multicast/enabled", "false".into())?;
+    if let Some(p) = listen {
+        set("listen/endpoints", format!("[\"tcp/127.0.0.1:{p}\"]"))?;
+    }
+    if let Some(p) = connect {
+        set("connect/endpoints", format!("[\"tcp/127.0.0.1:{p}\"]"))?;
+        set("listen/endpoints", "[\"tcp/127.0.0.1:0\"]".into())?;
+    }
+    Ok(c)
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port())
+}
+
+/// Raw Zenoh round trips between two sessions in this process: (p50, p99) in ms.
+async fn raw_round_trip(payload: usize, count: usize) -> anyhow::Result<(f64, f64)> {
+    let port = free_port()?;
+    let a = zenoh::open(zenoh_config(Some(port), None)?)
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
+    let b = zenoh::open(zenoh_config(None, Some(port))?)
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
+    let b2 = b.clone();
+    let _pong = b
+        .declare_subscriber("bench/ping")
+        .callback(move |s| {
+            let bytes = s.payload().to_bytes().into_owned();
+            let b3 = b2.clone();
+            tokio::spawn(async move {
+                let _ = b3.put("bench/pong", bytes).await;
+            });
+        })
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Instant>();
+    let _ping = a
+        .declare_subscriber("bench/pong")
+        .callback(move |_| {
+            let _ = tx.send(Instant::now());
+        })
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
+    let body = vec![b'x'; payload];
+    // Wait until the two sessions hear each other.
+    let ready = Instant::now() + Duration::from_secs(10);
+    loop {
+        a.put("bench/ping", body.clone())
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        if tokio::time::timeout(Duration::from_millis(100), rx.recv())
+            .await
+            .is_ok()
+        {
+            break;
+        }
+        anyhow::ensure!(
+            Instant::now() < ready,
+            "the ping-pong sessions did not connect"
+        );
+    }
+    let mut rtts = Vec::with_capacity(count);
+    for _ in 0..count {
+        let sent = Instant::now();
+        a.put("bench/ping", body.clone())
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        if let Ok(Some(at)) = tokio::time::timeout(Duration::from_secs(1), rx.recv()).await {
+            rtts.push((at - sent).as_secs_f64() * 1e3);
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    let _ = a.close().await;
+    let _ = b.close().await;
+    Ok((quantile(&mut rtts.clone(), 0.5), quantile(&mut rtts, 0.99)))
+}
+
+/// Median time of one control step with 3 neighbours and 1 obstacle (µs).
+fn control_step_time() -> f64 {
+    let p = socioform_core::Params::paper();
+    let neighbours = [
+        NeighbourError {
+            weight: 1.0,
+            error: Vec2::new(0.05, -0.02),
+        },
+        NeighbourError {
+            weight: 1.0,
+            error: Vec2::new(-0.03, 0.04),
+        },
+        NeighbourError {
+            weight: 1.0,
+            error: Vec2::new(0.01, 0.01),
+        },
+    ];
+    let v = Vec2::new(0.1, 0.0);
+    let others = [
+        OtherRobot {
+            position: Vec2::new(0.6, 0.3),
+            velocity: v,
+            intent: v,
+            inflation: 0.0,
+        },
+        OtherRobot {
+            position: Vec2::new(-0.1, 0.75),
+            velocity: v,
+            intent: v,
+            inflation: 0.0,
+        },
+        OtherRobot {
+            position: Vec2::new(1.5, -0.2),
+            velocity: -v,
+            intent: -v,
+            inflation: 0.0,
+        },
+    ];
+    let obstacles = [socioform_core::social_force::Obstacle::Circle {
+        center: Vec2::new(0.8, -0.4),
+        radius: 0.15,
+    }];
+    let inputs = Inputs {
+        pose: Pose::new(0.0, 0.0, 0.1),
+        reference: CoreReference {
+            position: Vec2::new(0.05, 0.02),
+            velocity: v,
+        },
+        neighbours: &neighbours,
+        others: &others,
+        obstacles: &obstacles,
+    };
+    let mut times = Vec::new();
+    for _ in 0..21 {
+        let start = Instant::now();
+        for _ in 0..1000 {
+            std::hint::black_box(control::step(
+                std::hint::black_box(&p),
+                std::hint::black_box(&inputs),
+            ));
+        }
+        times.push(start.elapsed().as_secs_f64() * 1e6 / 1000.0);
+    }
+    quantile(&mut times, 0.5)
+}
+
+fn rss_mib(pid: u32) -> f64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .map(|l| l.to_string())
+        })
+        .and_then(|l| {
+            l.split_whitespace()
+                .nth(1)
+                .and_then(|kb| kb.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// A scenario of `n` lone robots in a row, 2 m apart, walking +x.
+fn row_scenario(n: usize) -> String {
+    let mut s = String::from("name = \"latency\"\nduration = 1000.0\n");
+    for i in 1..=n {
+        s.push_str(&format!(
+            "[[robots]]\nid = {i}\nstart = [0.0, {}]\n",
+            2.0 * i as f64
+        ));
+        s.push_str(&format!(
+            "[[groups]]\nname = \"r{i}\"\nmembers = [{i}]\nspeed = 0.1\ntravel = [[100.0, 0.0]]\n"
+        ));
+    }
+    s
+}
+
+/// Runs the benchmark for each robot count.
+pub async fn bench_latency(
+    counts: &[usize],
+    rate_hz: f64,
+    seconds: f64,
+    agent_bin: &Path,
+) -> anyhow::Result<Vec<LatencyLine>> {
+    let step_us = control_step_time();
+    let mut lines = Vec::new();
+    for &n in counts {
+        let dir: PathBuf =
+            std::env::temp_dir().join(format!("socioform-latency-{}-{n}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let scenario_path = dir.join("latency.toml");
+        let text = row_scenario(n);
+        Scenario::from_toml_str(&text, "latency.toml").map_err(|e| anyhow!("{e}"))?;
+        std::fs::write(&scenario_path, &text)?;
+        let port = free_port()?;
+        let session = zenoh::open(zenoh_config(Some(port), None)?)
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        let bus = Bus::new(session.clone());
+        let keys = Keys::new("latency").map_err(|e| anyhow!(e))?;
+        let sent: Arc<Mutex<HashMap<(u32, u64), Instant>>> = Arc::default();
+        let latencies: Arc<Mutex<Vec<f64>>> = Arc::default();
+        let (s2, l2) = (sent.clone(), latencies.clone());
+        let _sub = bus
+            .subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |_, m| {
+                let at = Instant::now();
+                if let Some(t0) = s2
+                    .lock()
+                    .ok()
+                    .and_then(|mut g| g.remove(&(m.id, m.answers.to_bits())))
+                {
+                    if let Ok(mut l) = l2.lock() {
+                        l.push((at - t0).as_secs_f64() * 1e3);
+                    }
+                }
+            })
+            .await?;
+        let mut agent = std::process::Command::new(agent_bin)
+            .arg("--scenario")
+            .arg(&scenario_path)
+            .args(["--ids", &format!("1-{n}"), "--rate", "1000"])
+            .args([
+                "--connect",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--listen",
+                "tcp/127.0.0.1:0",
+            ])
+            .args(["--no-multicast-scouting", "--namespace", "latency"])
+            .stderr(
+                std::fs::File::create(dir.join("agent.log"))
+                    .map(std::process::Stdio::from)
+                    .unwrap_or_else(|_| std::process::Stdio::null()),
+            )
+            .spawn()
+            .with_context(|| format!("start {}", agent_bin.display()))?;
+        let period = Duration::from_secs_f64(1.0 / rate_hz);
+        let publish = |warm: bool| {
+            let (bus, keys, sent) = (bus.clone(), keys.clone(), sent.clone());
+            async move {
+                let stamp = wall_now();
+                for id in 1..=n as u32 {
+                    let y = 2.0 * id as f64;
+                    let r = Reference {
+                        schema: SCHEMA,
+                        stamp,
+                        group: format!("r{id}"),
+                        id,
+                        x: 0.0,
+                        y,
+                        vx: 0.1,
+                        vy: 0.0,
+                    };
+                    bus.put(&keys.vc_ref(&format!("r{id}"), id), &r).await?;
+                    let p = RobotPose {
+                        schema: SCHEMA,
+                        stamp,
+                        id,
+                        x: 0.0,
+                        y,
+                        theta: 0.0,
+                        vx: 0.1,
+                        vy: 0.0,
+                        quality: 1.0,
+                    };
+                    if !warm {
+                        if let Ok(mut g) = sent.lock() {
+                            g.insert((id, stamp.to_bits()), Instant::now());
+                        }
+                    }
+                    bus.put(&keys.robot_pose(id), &p).await?;
+                }
+                anyhow::Ok(())
+            }
+        };
+        // Warm up until the agent answers every robot.
+        let ready = Instant::now() + Duration::from_secs(30);
+        loop {
+            latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
+            sent.lock().map_err(|_| anyhow!("lock"))?.clear();
+            publish(false).await?;
+            tokio::time::sleep(period).await;
+            if latencies.lock().map_err(|_| anyhow!("lock"))?.len() >= n {
+                break;
+            }
+            anyhow::ensure!(
+                Instant::now() < ready,
+                "the agent did not answer within 30 s"
+            );
+        }
+        latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
+        sent.lock().map_err(|_| anyhow!("lock"))?.clear();
+        let ticks = (seconds * rate_hz).round().max(1.0) as usize;
+        let mut next = Instant::now();
+        for _ in 0..ticks {
+            publish(false).await?;
+            next += period;
+            tokio::time::sleep_until(next.into()).await;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let rss = rss_mib(agent.id());
+        let _ = agent.kill();
+        let _ = agent.wait();
+        let lost = sent.lock().map_err(|_| anyhow!("lock"))?.len();
+        let mut l = latencies.lock().map_err(|_| anyhow!("lock"))?.clone();
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+        let sample = RobotPose {
+            schema: SCHEMA,
+            stamp: wall_now(),
+            id: 1,
+            x: 0.0,
+            y: 2.0,
+            theta: 0.0,
+            vx: 0.1,
+            vy: 0.0,
+            quality: 1.0,
+        };
+        let (rtt50, rtt99) = raw_round_trip(encode(&sample).len(), 2000).await?;
+        let p50 = quantile(&mut l, 0.5);
+        let p99 = quantile(&mut l, 0.99);
+        let r = |v: f64| (v * 1000.0).round() / 1000.0;
+        lines.push(LatencyLine {
+            bench: "latency",
+            robots: n,
+            rate_hz,
+            samples: l.len(),
+            lost,
+            p50_ms: r(p50),
+            p99_ms: r(p99),
+            raw_rtt_p50_ms: r(rtt50),
+            raw_rtt_p99_ms: r(rtt99),
+            control_step_us: r(step_us),
+            ratio_to_target: r(p99 / (2.0 * rtt99 + step_us / 1e3)),
+            agent_rss_mib: r(rss),
+        });
+        tracing::debug!(log = %dir.display(), "agent log kept");
+    }
+    Ok(lines)
+}
