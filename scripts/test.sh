@@ -23,6 +23,9 @@ cargo fmt --all -- --check
 say "cargo clippy (all targets, -D warnings)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
+say "building the binaries the tests run"
+cargo build --workspace --bins --locked
+
 say "tests"
 if cargo nextest --version >/dev/null 2>&1; then
   # nextest does not run doc tests; run them first so its summary closes the run.

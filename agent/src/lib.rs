@@ -407,87 +407,114 @@ pub async fn run(
                 continue;
             }
         };
+        // Take every event already queued with this one, so that a burst (the poses
+        // of a hundred robots at one instant) is decided on everything it brings and
+        // every command goes out before any state.
+        let mut batch = vec![event];
+        while batch.len() < 8192 {
+            match rx.try_recv() {
+                Ok(e) => batch.push(e),
+                Err(_) => break,
+            }
+        }
         // A message stamped in the future of the followed clock is dropped (SPEC §4);
         // one stored earlier that the clock has since left behind (a wall-clock
         // stamp before the simulation clock was heard) gives way to any newer one.
         let now = clock.now();
         let future = |stamp: f64| stamp > now + FUTURE_TOLERANCE;
-        let stamp = match &event {
-            Event::Obstacle(m) => m.stamp,
-            Event::Reference(m) => m.stamp,
-            Event::State(m) => m.stamp,
-            Event::Pose(m) => m.stamp,
-        };
-        if future(stamp) {
-            bus.drops.drop_one(
-                "event",
-                "future-stamp",
-                &format!("stamp {stamp} is ahead of the clock ({now})"),
-            );
-            continue;
-        }
-        match event {
-            Event::Obstacle(m) => {
-                world.obstacles.insert(
-                    m.id,
-                    Obstacle::Circle {
-                        center: Vec2::new(m.x, m.y),
-                        radius: m.radius,
-                    },
+        let mut due: Vec<u32> = Vec::new();
+        for event in batch {
+            let stamp = match &event {
+                Event::Obstacle(m) => m.stamp,
+                Event::Reference(m) => m.stamp,
+                Event::State(m) => m.stamp,
+                Event::Pose(m) => m.stamp,
+            };
+            if future(stamp) {
+                bus.drops.drop_one(
+                    "event",
+                    "future-stamp",
+                    &format!("stamp {stamp} is ahead of the clock ({now})"),
                 );
+                continue;
             }
-            Event::Reference(m) => {
-                if let Some(r) = robots.get_mut(&m.id) {
-                    if r.reference
-                        .as_ref()
+            match event {
+                Event::Obstacle(m) => {
+                    world.obstacles.insert(
+                        m.id,
+                        Obstacle::Circle {
+                            center: Vec2::new(m.x, m.y),
+                            radius: m.radius,
+                        },
+                    );
+                }
+                Event::Reference(m) => {
+                    if let Some(r) = robots.get_mut(&m.id) {
+                        if r.reference
+                            .as_ref()
+                            .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
+                        {
+                            r.reference = Some(m);
+                        }
+                    }
+                }
+                Event::State(m) => {
+                    if world
+                        .states
+                        .get(&m.id)
                         .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
                     {
-                        r.reference = Some(m);
+                        world.states.insert(m.id, m);
                     }
                 }
-            }
-            Event::State(m) => {
-                if world
-                    .states
-                    .get(&m.id)
-                    .is_none_or(|old| m.stamp >= old.stamp)
-                {
-                    world.states.insert(m.id, m);
-                }
-            }
-            Event::Pose(m) => {
-                let id = m.id;
-                if world
-                    .poses
-                    .get(&id)
-                    .is_some_and(|old| m.stamp < old.stamp && !future(old.stamp))
-                {
-                    continue;
-                }
-                world.poses.insert(id, m.clone());
-                if let Some(r) = robots.get_mut(&id) {
-                    let due = m.stamp - r.last_answered >= min_gap
-                        || (r.mode == "waiting" && r.reference.is_some());
-                    if !due {
+                Event::Pose(m) => {
+                    let id = m.id;
+                    if world
+                        .poses
+                        .get(&id)
+                        .is_some_and(|old| m.stamp < old.stamp && !future(old.stamp))
+                    {
                         continue;
                     }
-                    let now = if clock.simulated() {
-                        clock.now().max(m.stamp)
-                    } else {
-                        socioform_net::clock::wall_now()
-                    };
-                    let before = r.mode.clone();
-                    let d = r.decide(&params, &world, &m, now, &opts.timeouts, bus.drops.total());
-                    if before != r.mode {
-                        tracing::info!(robot = id, "mode {} -> {}", before, r.mode);
-                    }
-                    tracing::debug!(robot = id, stamp = m.stamp, reference = ?r.reference.as_ref().map(|x| (x.stamp, x.x, x.y)), cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
-                    // The command first: it is what the robot waits for.
-                    if let Some((cmd, state)) = publishers.get(&id) {
-                        bus.send(cmd, &d.cmd).await?;
-                        bus.send(state, &d.state).await?;
+                    world.poses.insert(id, m);
+                    if robots.contains_key(&id) && !due.contains(&id) {
+                        due.push(id);
                     }
                 }
+            }
+        }
+        let mut decisions = Vec::with_capacity(due.len());
+        for id in due {
+            let (Some(r), Some(m)) = (robots.get_mut(&id), world.poses.get(&id)) else {
+                continue;
+            };
+            let ready = m.stamp - r.last_answered >= min_gap
+                || (r.mode == "waiting" && r.reference.is_some());
+            if !ready {
+                continue;
+            }
+            let now = if clock.simulated() {
+                clock.now().max(m.stamp)
+            } else {
+                socioform_net::clock::wall_now()
+            };
+            let before = r.mode.clone();
+            let d = r.decide(&params, &world, m, now, &opts.timeouts, bus.drops.total());
+            if before != r.mode {
+                tracing::info!(robot = id, "mode {} -> {}", before, r.mode);
+            }
+            tracing::debug!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
+            decisions.push(d);
+        }
+        // The commands first: they are what the robots wait for.
+        for d in &decisions {
+            if let Some((cmd, _)) = publishers.get(&d.cmd.id) {
+                bus.send(cmd, &d.cmd).await?;
+            }
+        }
+        for d in &decisions {
+            if let Some((_, state)) = publishers.get(&d.state.id) {
+                bus.send(state, &d.state).await?;
             }
         }
     }

@@ -30,8 +30,8 @@ echo "a line on stderr" >&2
 case "${FAKE_SIM:-finish}" in
 finish)
   # Like the real one: wait for the agents, then run the scenario to its end.
-  for id in 1 2 3 4; do
-    while [ ! -e "$LAB_FAKE_DIR/agent-$id.args" ]; do sleep 0.01; done
+  for name in virtual-center agent-1 agent-2 agent-3 agent-4; do
+    while [ ! -e "$LAB_FAKE_DIR/$name.args" ]; do sleep 0.01; done
   done
   write_outputs; echo "scenario done"; exit 0 ;;
 until-signal)
@@ -48,17 +48,20 @@ esac
 "#;
 
 const VIRTUAL_CENTER: &str = r#"#!/bin/sh
-printf '%s\n' "$@" > "$LAB_FAKE_DIR/virtual-center.args"
+# Say "up" before leaving the marker the tests and the fake sim-world wait on, so
+# the line is in lab's pipe by the time anyone acts on the marker.
 echo "virtual center up"
+printf '%s\n' "$@" > "$LAB_FAKE_DIR/virtual-center.tmp"
+mv "$LAB_FAKE_DIR/virtual-center.tmp" "$LAB_FAKE_DIR/virtual-center.args"
 exec sleep 60
 "#;
 
 const AGENT: &str = r#"#!/bin/sh
 id=""; prev=""
 for a in "$@"; do [ "$prev" = "--id" ] && id="$a"; prev="$a"; done
+echo "agent $id up"
 printf '%s\n' "$@" > "$LAB_FAKE_DIR/agent-$id.tmp"
 mv "$LAB_FAKE_DIR/agent-$id.tmp" "$LAB_FAKE_DIR/agent-$id.args"
-echo "agent $id up"
 if [ "$id" = "${FAKE_FAIL_ID:-none}" ]; then
   [ "$FAKE_SIM" = until-signal ] && while [ ! -e "$LAB_FAKE_DIR/sim-ready" ]; do sleep 0.01; done
   echo "agent $id crashing" >&2
