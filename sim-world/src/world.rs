@@ -150,16 +150,22 @@ impl World {
             }
             self.others.clear();
             let pi = self.positions[i];
-            let (positions, robots, others) = (&self.positions, &self.robots, &mut self.others);
+            let (positions, robots, references, others) = (
+                &self.positions,
+                &self.robots,
+                &self.references,
+                &mut self.others,
+            );
             let adjacency = &self.scenario.neighbours[i];
             self.grid.for_each_near(pi, |j| {
                 if j != i && (positions[j] - pi).norm_squared() <= range * range {
                     let v = robots[j].perceived_velocity;
                     // A neighbour of the communication graph publishes its
                     // consensus term; others are known by their perceived velocity.
-                    let intent = match robots[j].last {
-                        Some(o) if adjacency.iter().any(|&(k, _)| k == j) => o.consensus,
-                        _ => v,
+                    let intent = if adjacency.iter().any(|&(k, _)| k == j) {
+                        references[j].velocity
+                    } else {
+                        v
                     };
                     others.push(OtherRobot {
                         position: positions[j],

@@ -46,10 +46,11 @@ use crate::walking::{plan_step, StepCommand};
 pub struct OtherRobot {
     pub position: Vec2,
     pub velocity: Vec2,
-    /// Where it means to go (m/s): its velocity without its own avoidance (its
-    /// consensus term, as it publishes it), or its velocity when that is not known.
-    /// Anticipation predicts from intents: a prediction from velocities would see
-    /// the other's own sidestep, answer it, and chatter at the control rate.
+    /// Where it means to go (m/s): its plan, the velocity of its reference ṙ^d (as a
+    /// neighbour publishes it), or its perceived velocity when that is not known.
+    /// Anticipation predicts from plans — this robot's own ṙ^d and the other's
+    /// intent: a prediction from velocities, or from a term that feeds back the
+    /// robot's own position, sees each step aside, answers it, and chatters.
     pub intent: Vec2,
     /// How much larger than a body to treat it (m): how far it may have walked
     /// since its pose was seen, for a pose that is not fresh. 0 when fresh.
@@ -156,17 +157,21 @@ fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
     }
     let closing = w.dot(&rel);
     let dist = rel.norm();
-    if closing <= 0.0 || dist > p.anticipation_range || dist < 1e-9 {
+    if closing <= 0.0 || dist >= p.anticipation_range || dist < 1e-9 {
         return Vec2::zeros();
     }
-    // The field of view, faded over ±0.2 in cos around its edge rather than cut:
-    // a cut makes a robot that turns toward its sidestep lose sight of the other,
-    // turn back, and chatter at the control rate.
+    // Every factor below is continuous, and zero wherever a gate above cuts, so the
+    // step aside never jumps: a jump makes two robots that answer each other chatter
+    // at the control rate.
+    //
+    // The field of view, faded over ±0.2 in cos around its edge.
     let edge = (heading.dot(&rel) / dist - p.fov_cos()) / 0.4 + 0.5;
     let s = edge.clamp(0.0, 1.0);
     let seen = p.fov_outside_weight + (1.0 - p.fov_outside_weight) * s * s * (3.0 - 2.0 * s);
+    // Faded in over the last half metre of the range.
+    let near = ((p.anticipation_range - dist) / 0.5).clamp(0.0, 1.0);
     let tau = closing / w2;
-    if tau > p.anticipation_horizon {
+    if tau >= p.anticipation_horizon {
         return Vec2::zeros();
     }
     let miss = rel - w * tau;
@@ -176,15 +181,21 @@ fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
     }
     let wn = w / w2.sqrt();
     let right = perp_right(wn);
-    // Away from the other's closest point: lateral to w, opposite to `miss`.
+    // Away from the other's closest point (lateral to w, opposite to `miss`); when
+    // the two would meet nearly dead on, blended toward the right, through zero
+    // rather than by a flip.
     let lateral = -(miss - wn * wn.dot(&miss));
-    let side = if lateral.norm() > 0.05 * p.anticipation_clearance {
-        lateral.normalize()
-    } else {
-        right
-    };
-    let urgency =
-        seen * (1.0 - tau / p.anticipation_horizon) * (1.0 - dmin / p.anticipation_clearance);
+    let blend = 0.05 * p.anticipation_clearance;
+    let l = lateral.norm();
+    let side = lateral / l.max(blend) + right * (1.0 - l / blend).max(0.0);
+    // Faded out in the last second before the closest approach, where the pushes
+    // and the safety layer take over.
+    let soon = tau.min(1.0);
+    let urgency = seen
+        * near
+        * soon
+        * (1.0 - tau / p.anticipation_horizon)
+        * (1.0 - dmin / p.anticipation_clearance);
     side * (p.anticipation_gain * p.max_speed() * urgency)
 }
 
@@ -292,7 +303,7 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
         } else {
             other.velocity
         };
-        robot_push += anticipation(p, -rij, consensus - intent, heading);
+        robot_push += anticipation(p, -rij, rd.velocity - intent, heading);
         let allowed = 0.5 * (dist - inflation - 2.0 * radius - p.safety_margin);
         if allowed < max_disp {
             constraints.push(Constraint::new(n, allowed));

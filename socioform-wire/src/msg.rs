@@ -142,7 +142,7 @@ pub struct RobotState {
     /// The velocity the step follows (u_i after the safety layer).
     pub vx: f64,
     pub vy: f64,
-    /// The consensus term u_i^ca: where the robot means to go.
+    /// The robot's plan: the velocity of its reference, ṙ_i^d.
     pub ix: f64,
     pub iy: f64,
     /// "tracking", "holding", "blind", "degraded", "waiting".

@@ -230,3 +230,25 @@ fn a_thin_wall_is_never_crossed_even_when_pulled_hard() {
     );
     assert_no_overlap(&r);
 }
+
+/// The robots of the paper run walk steadily: their lateral motion seldom reverses
+/// by more than 2 mm between samples (a step aside that answered the other robot's
+/// step aside once made R3 and R4 chatter at the control rate: 66 and 52 such
+/// reversals).
+#[test]
+fn paper_fig10_robots_do_not_chatter_sideways() {
+    let r = run(scenario("paper-fig10"));
+    for robot in &r.world.robots {
+        let ys: Vec<f64> = r.track(robot.id).iter().map(|(_, p)| p.y).collect();
+        let reversals = ys
+            .windows(3)
+            .filter(|w| (w[1] - w[0]) * (w[2] - w[1]) < 0.0 && (w[1] - w[0]).abs() > 0.002)
+            .count();
+        println!("R{}: {reversals} lateral reversals", robot.id);
+        assert!(
+            reversals <= 20,
+            "R{} reverses sideways {reversals} times",
+            robot.id
+        );
+    }
+}
