@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use socioform_core::scenario::Scenario;
 use socioform_net::{Bus, ZenohArgs};
 
 #[derive(Parser)]
@@ -41,13 +40,7 @@ struct Cli {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    socioform_net::cli::init_logging();
     let cli = Cli::parse();
     let ids = match (&cli.id, &cli.ids) {
         (Some(id), _) => vec![*id],
@@ -60,22 +53,9 @@ async fn main() -> ExitCode {
         },
         (None, None) => unreachable_ids(),
     };
-    let text = match std::fs::read_to_string(&cli.scenario) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!(
-                "error: cannot read scenario {}: {e}",
-                cli.scenario.display()
-            );
-            return ExitCode::from(2);
-        }
-    };
-    let scenario = match Scenario::from_toml_str(&text, &cli.scenario.display().to_string()) {
+    let scenario = match socioform_net::cli::load_scenario(&cli.scenario) {
         Ok(s) => s,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     for t in [
         cli.neighbour_timeout,

@@ -97,21 +97,6 @@ enum Command {
     },
 }
 
-/// Loads a scenario file; a bad file is reported and exits with code 2.
-fn load(path: &PathBuf) -> Result<Scenario, ExitCode> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: cannot read scenario {}: {e}", path.display());
-            return Err(ExitCode::from(2));
-        }
-    };
-    Scenario::from_toml_str(&text, &path.display().to_string()).map_err(|e| {
-        eprintln!("error: {e}");
-        ExitCode::from(2)
-    })
-}
-
 /// Opens the Zenoh session and runs the live lab on a multi-threaded runtime.
 fn run_live(
     s: Scenario,
@@ -134,13 +119,7 @@ fn run_live(
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    socioform_net::cli::init_logging();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run {
@@ -157,7 +136,7 @@ fn main() -> ExitCode {
             seed,
             zenoh,
         } => {
-            let s = match load(&scenario) {
+            let s = match socioform_net::cli::load_scenario(&scenario) {
                 Ok(s) => s,
                 Err(code) => return code,
             };
@@ -196,7 +175,7 @@ fn main() -> ExitCode {
             no_plot,
             ..
         } => {
-            let s = match load(&scenario) {
+            let s = match socioform_net::cli::load_scenario(&scenario) {
                 Ok(s) => s,
                 Err(code) => return code,
             };

@@ -11,6 +11,7 @@
 
 pub mod args;
 pub mod bus;
+pub mod cli;
 pub mod clock;
 pub mod shutdown;
 

@@ -2,89 +2,17 @@
 //! standard error naming the file and the key, no panic, and nothing written to the
 //! output directory.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Output};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::OnceLock;
-use std::time::{SystemTime, UNIX_EPOCH};
 
-/// The workspace root (this package lives in `<workspace>/tests`).
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("the tests package lives inside the workspace")
-        .to_path_buf()
-}
-
-/// The target directory: `CARGO_TARGET_DIR` at run time (relative to the
-/// workspace if relative), else `<workspace>/target`.
-fn target_dir() -> PathBuf {
-    match std::env::var_os("CARGO_TARGET_DIR") {
-        Some(dir) if !dir.is_empty() => {
-            let dir = PathBuf::from(dir);
-            if dir.is_absolute() {
-                dir
-            } else {
-                workspace().join(dir)
-            }
-        }
-        _ => workspace().join("target"),
-    }
-}
-
-/// Path of the `sim-world` binary, built once per test process with
-/// `cargo build -p sim-world` if it is missing or older than this test binary
-/// (cargo builds `CARGO_BIN_EXE_*` only for the package under test, and this
-/// package depends on sim-world's library only).
-fn sim_world() -> &'static Path {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        let bin = target_dir()
-            .join("debug")
-            .join(format!("sim-world{}", std::env::consts::EXE_SUFFIX));
-        let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-        let stale = match (
-            modified(&bin),
-            std::env::current_exe().ok().and_then(|e| modified(&e)),
-        ) {
-            (None, _) => true,
-            (Some(b), Some(me)) => b < me,
-            (Some(_), None) => false,
-        };
-        if stale {
-            let cargo = std::env::var_os("CARGO")
-                .map(PathBuf::from)
-                .or_else(|| option_env!("CARGO").map(PathBuf::from))
-                .unwrap_or_else(|| PathBuf::from("cargo"));
-            let out = Command::new(&cargo)
-                .current_dir(workspace())
-                .args(["build", "-p", "sim-world", "--bin", "sim-world"])
-                .output()
-                .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.display()));
-            assert!(
-                out.status.success(),
-                "`cargo build -p sim-world` failed:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        assert!(bin.is_file(), "no sim-world binary at {}", bin.display());
-        bin
-    })
+/// The `sim-world` binary, built once per test process.
+fn sim_world() -> PathBuf {
+    socioform_tests::binary("sim-world")
 }
 
 /// A fresh directory under the system's temporary directory.
 fn scratch(tag: &str) -> PathBuf {
-    static COUNT: AtomicUsize = AtomicUsize::new(0);
-    let nanos = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    let dir = std::env::temp_dir().join(format!(
-        "socioform-bad-scenario-cli-{}-{nanos}-{}-{tag}",
-        std::process::id(),
-        COUNT.fetch_add(1, Ordering::Relaxed)
-    ));
-    std::fs::create_dir_all(&dir).expect("create a scratch directory");
-    dir
+    socioform_tests::scratch(&format!("bad-scenario-cli-{tag}"))
 }
 
 const BASE: &str = r#"name = "base"

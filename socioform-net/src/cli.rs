@@ -1,0 +1,31 @@
+//! What every socioform binary does first: logging, and reading its scenario.
+
+use std::path::Path;
+use std::process::ExitCode;
+
+use socioform_core::scenario::Scenario;
+
+/// Logs with `tracing` to standard error, filtered by `RUST_LOG` (default `info`).
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+/// Reads and checks a scenario file. A file that cannot be read or is not a valid
+/// scenario is reported in one line on standard error, and the binary exits with
+/// code 2.
+pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        eprintln!("error: cannot read scenario {}: {e}", path.display());
+        ExitCode::from(2)
+    })?;
+    Scenario::from_toml_str(&text, &path.display().to_string()).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })
+}
