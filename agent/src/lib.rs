@@ -410,6 +410,7 @@ pub async fn run(
         // Take every event already queued with this one, so that a burst (the poses
         // of a hundred robots at one instant) is decided on everything it brings and
         // every command goes out before any state.
+        let batch_started = std::time::Instant::now();
         let mut batch = vec![event];
         while batch.len() < 8192 {
             match rx.try_recv() {
@@ -512,10 +513,19 @@ pub async fn run(
                 bus.send(cmd, &d.cmd).await?;
             }
         }
+        let decided_in = batch_started.elapsed();
         for d in &decisions {
             if let Some((_, state)) = publishers.get(&d.state.id) {
                 bus.send(state, &d.state).await?;
             }
+        }
+        if !decisions.is_empty() {
+            tracing::trace!(
+                decisions = decisions.len(),
+                decided_and_commanded_us = decided_in.as_micros() as u64,
+                total_us = batch_started.elapsed().as_micros() as u64,
+                "batch"
+            );
         }
     }
     drop(subs);

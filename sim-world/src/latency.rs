@@ -270,6 +270,10 @@ pub async fn bench_latency(
             })
             .await?;
         let mut agent = std::process::Command::new(agent_bin)
+            .env(
+                "RUST_LOG",
+                std::env::var("SOCIOFORM_BENCH_AGENT_LOG").unwrap_or_else(|_| "warn".into()),
+            )
             .arg("--scenario")
             .arg(&scenario_path)
             .args(["--ids", &format!("1-{n}"), "--rate", "1000"])
