@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use socioform_net::{Bus, ZenohArgs};
+use socioform_net::ZenohArgs;
 
 #[derive(Parser)]
 #[command(
@@ -51,7 +51,10 @@ async fn main() -> ExitCode {
                 return ExitCode::from(2);
             }
         },
-        (None, None) => unreachable_ids(),
+        (None, None) => {
+            eprintln!("error: give --id N or --ids LIST");
+            return ExitCode::from(2);
+        }
     };
     let scenario = match socioform_net::cli::load_scenario(&cli.scenario) {
         Ok(s) => s,
@@ -73,30 +76,14 @@ async fn main() -> ExitCode {
         reference: cli.reference_timeout,
         ..agent::Timeouts::default()
     };
-    let result = async {
-        let keys = cli.zenoh.keys()?;
-        let session = cli.zenoh.open().await?;
-        let bus = Bus::new(session.clone());
-        let opts = agent::Options {
-            ids,
-            rate_hz: cli.rate,
-            timeouts,
-        };
-        agent::run(bus, keys, scenario, opts, socioform_net::shutdown::signal()).await?;
-        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
-        anyhow::Ok(())
-    }
+    let opts = agent::Options {
+        ids,
+        rate_hz: cli.rate,
+        timeouts,
+    };
+    let result = socioform_net::cli::with_session(&cli.zenoh, |bus, keys| {
+        agent::run(bus, keys, scenario, opts, socioform_net::shutdown::signal())
+    })
     .await;
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
-}
-
-fn unreachable_ids() -> Vec<u32> {
-    // clap requires --id or --ids; this is never reached.
-    Vec::new()
+    socioform_net::cli::exit(result)
 }

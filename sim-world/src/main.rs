@@ -108,14 +108,9 @@ fn run_live(
         .enable_all()
         .build()
         .context("start the async runtime")?;
-    rt.block_on(async move {
-        let keys = zenoh.keys()?;
-        let session = zenoh.open().await?;
-        let bus = socioform_net::Bus::new(session.clone());
-        let report = live::run_live(bus, keys, s, opts, socioform_net::shutdown::signal()).await?;
-        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
-        Ok(report)
-    })
+    rt.block_on(socioform_net::cli::with_session(&zenoh, |bus, keys| {
+        live::run_live(bus, keys, s, opts, socioform_net::shutdown::signal())
+    }))
 }
 
 fn main() -> ExitCode {

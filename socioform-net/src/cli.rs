@@ -29,3 +29,28 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
         ExitCode::from(2)
     })
 }
+
+/// Opens the Zenoh session the arguments describe, runs `f` on it until it
+/// returns, and closes the session (bounded: `close` can hang on a lossy link).
+pub async fn with_session<T, F, Fut>(zenoh: &crate::ZenohArgs, f: F) -> anyhow::Result<T>
+where
+    F: FnOnce(crate::Bus, socioform_wire::Keys) -> Fut,
+    Fut: std::future::Future<Output = anyhow::Result<T>>,
+{
+    let keys = zenoh.keys()?;
+    let session = zenoh.open().await?;
+    let out = f(crate::Bus::new(session.clone()), keys).await;
+    let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
+    out
+}
+
+/// The exit code of a binary's run: an error is printed on one line and exits 1.
+pub fn exit(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use socioform_net::{Bus, ZenohArgs};
+use socioform_net::ZenohArgs;
 
 #[derive(Parser)]
 #[command(
@@ -34,24 +34,13 @@ async fn main() -> ExitCode {
         Ok(s) => s,
         Err(code) => return code,
     };
-    let result = async {
-        let keys = cli.zenoh.keys()?;
-        let session = cli.zenoh.open().await?;
-        let bus = Bus::new(session.clone());
-        let opts = virtual_center::Options {
-            rate_hz: cli.rate,
-            wall_start_delay: cli.wall_start_delay,
-        };
-        virtual_center::run(bus, keys, scenario, opts, socioform_net::shutdown::signal()).await?;
-        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
-        anyhow::Ok(())
-    }
+    let opts = virtual_center::Options {
+        rate_hz: cli.rate,
+        wall_start_delay: cli.wall_start_delay,
+    };
+    let result = socioform_net::cli::with_session(&cli.zenoh, |bus, keys| {
+        virtual_center::run(bus, keys, scenario, opts, socioform_net::shutdown::signal())
+    })
     .await;
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    socioform_net::cli::exit(result)
 }
