@@ -15,6 +15,6 @@ pub mod cli;
 pub mod clock;
 pub mod shutdown;
 
-pub use args::ZenohArgs;
+pub use args::{Mode, ZenohArgs};
 pub use bus::{Bus, Drops};
 pub use clock::FollowedClock;
