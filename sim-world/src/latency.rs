@@ -2,9 +2,11 @@
 //! bench-latency`): this process publishes, at a rate, a reference and a pose for
 //! each of N robots; one `agent --ids 1-N` process answers each pose with a
 //! command; the latency is the time from publishing a pose until the command that
-//! answers it arrives here. The baseline, measured in the same run, is a raw Zenoh
-//! round trip (ping-pong between two sessions over loopback TCP) with a payload of
-//! the same size, plus the control step's own time.
+//! answers it arrives here. The baselines, measured in the same run, are raw Zenoh
+//! round trips between two sessions over loopback TCP with a payload of the same
+//! size: the classic ping-pong (one message in flight), and the ping-pong in the
+//! run's own pattern (N messages put back to back every tick, each echoed as it
+//! arrives), each plus the control steps' own time.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -33,9 +35,17 @@ pub struct LatencyLine {
     pub p99_ms: f64,
     pub raw_rtt_p50_ms: f64,
     pub raw_rtt_p99_ms: f64,
+    /// The raw round trip in this run's pattern: `robots` messages per tick.
+    pub raw_burst_rtt_p50_ms: f64,
+    pub raw_burst_rtt_p99_ms: f64,
     pub control_step_us: f64,
-    /// p99 over (2 × raw round trip p99 + control step time): ≤ 1 meets the target.
+    /// p99 over (2 × the classic ping-pong's p99 + one control step): ≤ 1 meets
+    /// the target.
     pub ratio_to_target: f64,
+    /// p99 over (2 × the same-pattern ping-pong's p99 + `robots` control steps,
+    /// since one agent process answers the whole tick): ≤ 1 meets the target
+    /// against a baseline under the same load.
+    pub ratio_to_burst_target: f64,
     pub agent_rss_mib: f64,
 }
 
@@ -69,8 +79,16 @@ fn free_port() -> anyhow::Result<u16> {
         .port())
 }
 
-/// Raw Zenoh round trips between two sessions in this process: (p50, p99) in ms.
-async fn raw_round_trip(payload: usize, count: usize) -> anyhow::Result<(f64, f64)> {
+/// Raw Zenoh round trips between two sessions in this process, in the lab's
+/// message pattern: every `period`, `burst` pings of `payload` bytes are put one
+/// after the other, and the other session echoes each one as it arrives. With
+/// `burst = 1` this is the classic ping-pong. Returns every round trip (ms).
+async fn raw_round_trips(
+    payload: usize,
+    burst: usize,
+    period: Duration,
+    ticks: usize,
+) -> anyhow::Result<Vec<f64>> {
     let port = free_port()?;
     let a = zenoh::open(zenoh_config(Some(port), None)?)
         .await
@@ -78,31 +96,52 @@ async fn raw_round_trip(payload: usize, count: usize) -> anyhow::Result<(f64, f6
     let b = zenoh::open(zenoh_config(None, Some(port))?)
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    let b2 = b.clone();
+    // The echo answers in arrival order from one task, as an agent does.
+    let (echo_tx, mut echo_rx) = tokio::sync::mpsc::unbounded_channel::<Vec<u8>>();
     let _pong = b
         .declare_subscriber("bench/ping")
         .callback(move |s| {
-            let bytes = s.payload().to_bytes().into_owned();
-            let b3 = b2.clone();
-            tokio::spawn(async move {
-                let _ = b3.put("bench/pong", bytes).await;
-            });
+            let _ = echo_tx.send(s.payload().to_bytes().into_owned());
         })
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Instant>();
+    let pong_pub = b
+        .declare_publisher("bench/pong")
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
+    let echo = tokio::spawn(async move {
+        while let Some(bytes) = echo_rx.recv().await {
+            let _ = pong_pub.put(bytes).await;
+        }
+    });
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(u64, Instant)>();
     let _ping = a
         .declare_subscriber("bench/pong")
-        .callback(move |_| {
-            let _ = tx.send(Instant::now());
+        .callback(move |s| {
+            let at = Instant::now();
+            let bytes = s.payload().to_bytes();
+            if let Some(tag) = bytes.get(..8).and_then(|b| b.try_into().ok()) {
+                let _ = tx.send((u64::from_le_bytes(tag), at));
+            }
         })
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    let body = vec![b'x'; payload];
+    let ping_pub = a
+        .declare_publisher("bench/ping")
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
+    let body = |tag: u64| {
+        let mut v = vec![b'x'; payload.max(8)];
+        v[..8].copy_from_slice(&tag.to_le_bytes());
+        v
+    };
     // Wait until the two sessions hear each other.
     let ready = Instant::now() + Duration::from_secs(10);
     loop {
-        a.put("bench/ping", body.clone())
+        ping_pub
+            .put(body(u64::MAX))
             .await
             .map_err(|e| anyhow!("{e}"))?;
         if tokio::time::timeout(Duration::from_millis(100), rx.recv())
@@ -116,20 +155,34 @@ async fn raw_round_trip(payload: usize, count: usize) -> anyhow::Result<(f64, f6
             "the ping-pong sessions did not connect"
         );
     }
-    let mut rtts = Vec::with_capacity(count);
-    for _ in 0..count {
-        let sent = Instant::now();
-        a.put("bench/ping", body.clone())
-            .await
-            .map_err(|e| anyhow!("{e}"))?;
-        if let Ok(Some(at)) = tokio::time::timeout(Duration::from_secs(1), rx.recv()).await {
-            rtts.push((at - sent).as_secs_f64() * 1e3);
+    while rx.try_recv().is_ok() {}
+    let mut sent: HashMap<u64, Instant> = HashMap::with_capacity(burst * ticks);
+    let mut rtts = Vec::with_capacity(burst * ticks);
+    let mut next = Instant::now();
+    for tick in 0..ticks {
+        for i in 0..burst {
+            let tag = (tick * burst + i) as u64;
+            sent.insert(tag, Instant::now());
+            ping_pub.put(body(tag)).await.map_err(|e| anyhow!("{e}"))?;
         }
-        tokio::time::sleep(Duration::from_millis(2)).await;
+        next += period;
+        // Collect the answers that arrive until the next tick.
+        while let Ok(Some((tag, at))) = tokio::time::timeout_at(next.into(), rx.recv()).await {
+            if let Some(t0) = sent.remove(&tag) {
+                rtts.push((at - t0).as_secs_f64() * 1e3);
+            }
+        }
     }
-    let _ = a.close().await;
-    let _ = b.close().await;
-    Ok((quantile(&mut rtts.clone(), 0.5), quantile(&mut rtts, 0.99)))
+    let last = Instant::now() + Duration::from_millis(500);
+    while let Ok(Some((tag, at))) = tokio::time::timeout_at(last.into(), rx.recv()).await {
+        if let Some(t0) = sent.remove(&tag) {
+            rtts.push((at - t0).as_secs_f64() * 1e3);
+        }
+    }
+    echo.abort();
+    let _ = tokio::time::timeout(Duration::from_secs(2), a.close()).await;
+    let _ = tokio::time::timeout(Duration::from_secs(2), b.close()).await;
+    Ok(rtts)
 }
 
 /// Median time of one control step with 3 neighbours and 1 obstacle (µs).
@@ -372,9 +425,16 @@ pub async fn bench_latency(
             vy: 0.0,
             quality: 1.0,
         };
-        let (rtt50, rtt99) = raw_round_trip(encode(&sample).len(), 2000).await?;
+        let payload = encode(&sample).len();
+        // Baselines in the same run: the classic ping-pong (one message at a time,
+        // 2 ms apart), and the ping-pong in this run's pattern (n messages per tick
+        // at the rate, as many ticks as the run).
+        let mut single = raw_round_trips(payload, 1, Duration::from_millis(2), 2000).await?;
+        let mut burst = raw_round_trips(payload, n, period, ticks).await?;
         let p50 = quantile(&mut l, 0.5);
         let p99 = quantile(&mut l, 0.99);
+        let rtt99 = quantile(&mut single, 0.99);
+        let burst99 = quantile(&mut burst, 0.99);
         let r = |v: f64| (v * 1000.0).round() / 1000.0;
         lines.push(LatencyLine {
             bench: "latency",
@@ -384,10 +444,13 @@ pub async fn bench_latency(
             lost,
             p50_ms: r(p50),
             p99_ms: r(p99),
-            raw_rtt_p50_ms: r(rtt50),
+            raw_rtt_p50_ms: r(quantile(&mut single, 0.5)),
             raw_rtt_p99_ms: r(rtt99),
+            raw_burst_rtt_p50_ms: r(quantile(&mut burst, 0.5)),
+            raw_burst_rtt_p99_ms: r(burst99),
             control_step_us: r(step_us),
             ratio_to_target: r(p99 / (2.0 * rtt99 + step_us / 1e3)),
+            ratio_to_burst_target: r(p99 / (2.0 * burst99 + n as f64 * step_us / 1e3)),
             agent_rss_mib: r(rss),
         });
         tracing::debug!(log = %dir.display(), "agent log kept");
