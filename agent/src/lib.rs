@@ -19,12 +19,13 @@ use socioform_core::walking::StepCommand;
 use socioform_core::{Params, Pose, Vec2};
 use socioform_net::Bus;
 use socioform_wire::{
-    Clock, Keys, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, SCHEMA,
+    Adjacency, Clock, Keys, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, SCHEMA,
 };
 use tokio::sync::mpsc;
 
 /// How old an input may be before it counts as stale (s, in the followed clock).
-#[derive(Debug, Clone, Copy)]
+/// Each is set by a flag of `agent` (README, "Behaviour under faults").
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Timeouts {
     /// A neighbour's state older than this leaves the consensus sum.
     pub neighbour: f64,
@@ -79,7 +80,81 @@ pub struct Decision {
     pub cmd: StepCmd,
 }
 
+impl Timeouts {
+    /// Every timeout finite and in (0, 60] s, and a stale pose forgotten only after
+    /// it went stale.
+    pub fn check(&self) -> Result<(), String> {
+        for (flag, v) in [
+            ("--neighbour-timeout", self.neighbour),
+            ("--pose-timeout", self.own_pose),
+            ("--other-pose-timeout", self.other_pose),
+            ("--other-pose-forget", self.other_pose_forget),
+            ("--reference-timeout", self.reference),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 60.0) {
+                return Err(format!("{flag} {v}: expected seconds in (0, 60]"));
+            }
+        }
+        if self.other_pose_forget < self.other_pose {
+            return Err(format!(
+                "--other-pose-forget {} is shorter than --other-pose-timeout {}",
+                self.other_pose_forget, self.other_pose
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Robot {
+    /// Takes this robot's row of a run-time adjacency (`<ns>/config/adjacency`).
+    /// Returns false (and changes nothing) if the graph does not name the robot.
+    pub fn set_neighbours(&mut self, graph: &Adjacency) -> bool {
+        match graph.neighbours_of(self.id) {
+            Some(n) => {
+                self.neighbours = n;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The other robots this one avoids at instant `stamp`: each at its last heard
+    /// position; a pose older than `t.other_pose` inflated by how far the robot could
+    /// have walked since (age × top speed); one older than `t.other_pose_forget`
+    /// left out (SPEC §5: "for a bounded time"). The inflation is therefore at most
+    /// `t.other_pose_forget × top speed`.
+    pub fn avoided(&self, p: &Params, world: &World, stamp: f64, t: &Timeouts) -> Vec<OtherRobot> {
+        let speed = p.max_speed();
+        let mut others = Vec::new();
+        for (&j, q) in &world.poses {
+            if j == self.id {
+                continue;
+            }
+            let age = (stamp - q.stamp).max(0.0);
+            if age > t.other_pose_forget {
+                continue;
+            }
+            let inflation = if age > t.other_pose { age * speed } else { 0.0 };
+            let v = Vec2::new(q.vx, q.vy);
+            let intent = match world.states.get(&j) {
+                Some(s)
+                    if self.neighbours.iter().any(|&(k, _)| k == j)
+                        && (stamp - s.stamp).abs() <= t.neighbour =>
+                {
+                    Vec2::new(s.ix, s.iy)
+                }
+                _ => v,
+            };
+            others.push(OtherRobot {
+                position: Vec2::new(q.x, q.y),
+                velocity: v,
+                intent,
+                inflation,
+            });
+        }
+        others
+    }
+
     /// The control step for this robot's pose `own` at time `now`, from what `world`
     /// holds. Pure: no clock, no network.
     pub fn decide(
@@ -130,34 +205,7 @@ impl Robot {
         if heard.len() < self.neighbours.len() && mode == "tracking" {
             mode = "degraded";
         }
-        let speed = p.max_speed();
-        let mut others = Vec::new();
-        for (&j, q) in &world.poses {
-            if j == self.id {
-                continue;
-            }
-            let age = (stamp - q.stamp).max(0.0);
-            if age > t.other_pose_forget {
-                continue;
-            }
-            let inflation = if age > t.other_pose { age * speed } else { 0.0 };
-            let v = Vec2::new(q.vx, q.vy);
-            let intent = match world.states.get(&j) {
-                Some(s)
-                    if self.neighbours.iter().any(|&(k, _)| k == j)
-                        && (stamp - s.stamp).abs() <= t.neighbour =>
-                {
-                    Vec2::new(s.ix, s.iy)
-                }
-                _ => v,
-            };
-            others.push(OtherRobot {
-                position: Vec2::new(q.x, q.y),
-                velocity: v,
-                intent,
-                inflation,
-            });
-        }
+        let others = self.avoided(p, world, stamp, t);
         let obstacles: Vec<Obstacle> = world
             .walls
             .iter()
@@ -236,6 +284,31 @@ enum Event {
     Obstacle(ObstaclePose),
     Reference(Reference),
     State(RobotState),
+    Adjacency(Adjacency),
+}
+
+/// What the log said last of a robot's mode: a change is logged once, not every cycle.
+fn log_mode(logged: &mut HashMap<u32, (String, Vec<u32>)>, d: &Decision) {
+    let now = (d.state.mode.clone(), d.state.neighbours_heard.clone());
+    let before = logged.insert(d.state.id, now.clone());
+    if before.as_ref() == Some(&now) {
+        return;
+    }
+    let (mode, heard) = before.unwrap_or_else(|| ("none".into(), Vec::new()));
+    match now.0.as_str() {
+        "blind" | "holding" | "degraded" => tracing::warn!(
+            robot = d.state.id,
+            heard = ?now.1,
+            "mode {mode} -> {} (neighbours heard before {heard:?})",
+            now.0
+        ),
+        _ => tracing::info!(
+            robot = d.state.id,
+            heard = ?now.1,
+            "mode {mode} -> {}",
+            now.0
+        ),
+    }
 }
 
 /// Runs the hosted robots until `shutdown` resolves.
@@ -356,20 +429,34 @@ pub async fn run(
         .collect();
     wanted.sort_unstable();
     wanted.dedup();
-    for j in wanted {
-        let (tx, drops) = (tx.clone(), bus.drops.clone());
-        subs.push(
-            bus.subscribe::<RobotState, _>(&keys.robot_state(j), move |key, m| {
+    let subscribe_state = |j: u32| {
+        let (tx, drops, key, bus) = (tx.clone(), bus.drops.clone(), keys.robot_state(j), &bus);
+        async move {
+            bus.subscribe::<RobotState, _>(&key, move |key, m| {
                 if m.id != j {
                     drops.drop_one("robot-state", "id-mismatch", key);
                     return;
                 }
                 forward(&tx, &drops, Event::State(m));
             })
+            .await
+        }
+    };
+    let mut state_subs = HashMap::new();
+    for j in wanted {
+        state_subs.insert(j, subscribe_state(j).await?);
+    }
+    {
+        let (tx, drops) = (tx.clone(), bus.drops.clone());
+        subs.push(
+            bus.subscribe::<Adjacency, _>(&keys.config_adjacency(), move |_, m| {
+                forward(&tx, &drops, Event::Adjacency(m));
+            })
             .await?,
         );
     }
-    drop(tx);
+    let mut logged: HashMap<u32, (String, Vec<u32>)> = HashMap::new();
+    let mut adjacency_stamp = f64::NEG_INFINITY;
     let mut publishers = HashMap::new();
     for &id in &opts.ids {
         let cmd = bus.publisher(&keys.robot_cmd(id)).await?;
@@ -393,11 +480,8 @@ pub async fn run(
                     let stale = world.poses.get(&r.id).is_none_or(|q| now - q.stamp > opts.timeouts.own_pose);
                     if stale && r.reference.is_some() && world.poses.contains_key(&r.id) {
                         let own = world.poses[&r.id].clone();
-                        let before = r.mode.clone();
                         let d = r.decide(&params, &world, &own, now, &opts.timeouts, bus.drops.total());
-                        if before != r.mode {
-                            tracing::warn!(robot = r.id, "mode {} -> {}", before, r.mode);
-                        }
+                        log_mode(&mut logged, &d);
                         if let Some((cmd, state)) = publishers.get(&r.id) {
                             bus.send(cmd, &d.cmd).await?;
                             bus.send(state, &d.state).await?;
@@ -430,6 +514,7 @@ pub async fn run(
                 Event::Reference(m) => m.stamp,
                 Event::State(m) => m.stamp,
                 Event::Pose(m) => m.stamp,
+                Event::Adjacency(m) => m.stamp,
             };
             if future(stamp) {
                 bus.drops.drop_one(
@@ -440,6 +525,44 @@ pub async fn run(
                 continue;
             }
             match event {
+                Event::Adjacency(m) => {
+                    if m.stamp < adjacency_stamp {
+                        bus.drops.drop_one(
+                            "adjacency",
+                            "old",
+                            "an older adjacency than the one in use",
+                        );
+                        continue;
+                    }
+                    let mut taken = false;
+                    for r in robots.values_mut() {
+                        let before = r.neighbours.clone();
+                        if r.set_neighbours(&m) {
+                            taken = true;
+                            if before != r.neighbours {
+                                tracing::warn!(robot = r.id, neighbours = ?r.neighbours, "adjacency changed at run time (was {before:?})");
+                            }
+                        }
+                    }
+                    if !taken {
+                        bus.drops.drop_one(
+                            "adjacency",
+                            "unknown-id",
+                            "the adjacency names none of this agent's robots",
+                        );
+                        continue;
+                    }
+                    adjacency_stamp = m.stamp;
+                    let wanted: Vec<u32> = robots
+                        .values()
+                        .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
+                        .collect();
+                    for j in wanted {
+                        if let std::collections::hash_map::Entry::Vacant(e) = state_subs.entry(j) {
+                            e.insert(subscribe_state(j).await?);
+                        }
+                    }
+                }
                 Event::Obstacle(m) => {
                     world.obstacles.insert(
                         m.id,
@@ -499,11 +622,8 @@ pub async fn run(
             } else {
                 socioform_net::clock::wall_now()
             };
-            let before = r.mode.clone();
             let d = r.decide(&params, &world, m, now, &opts.timeouts, bus.drops.total());
-            if before != r.mode {
-                tracing::info!(robot = id, "mode {} -> {}", before, r.mode);
-            }
+            log_mode(&mut logged, &d);
             tracing::debug!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
             decisions.push(d);
         }
@@ -529,6 +649,7 @@ pub async fn run(
         }
     }
     drop(subs);
+    drop(state_subs);
     drop(tokens);
     tracing::info!(dropped = ?bus.drops.snapshot(), "agent stopping");
     Ok(())
@@ -679,5 +800,222 @@ mod tests {
         );
         assert_eq!(d.state.mode, "degraded");
         assert!(d.state.neighbours_heard.is_empty());
+    }
+
+    fn reference(stamp: f64) -> Reference {
+        Reference {
+            schema: SCHEMA,
+            stamp,
+            group: "g".into(),
+            id: 1,
+            x: 1.0,
+            y: 0.0,
+            vx: 0.1,
+            vy: 0.0,
+        }
+    }
+
+    fn state(id: u32, stamp: f64) -> RobotState {
+        RobotState {
+            schema: SCHEMA,
+            stamp,
+            id,
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+            ex: 0.3,
+            ey: 0.0,
+            vx: 0.0,
+            vy: 0.0,
+            ix: 0.0,
+            iy: 0.0,
+            mode: "tracking".into(),
+            neighbours_heard: vec![1],
+            dropped: 0,
+        }
+    }
+
+    #[test]
+    fn a_stale_reference_is_held_still() {
+        let mut r = robot();
+        r.neighbours.clear();
+        r.reference = Some(reference(1.0));
+        let t = Timeouts::default();
+        let fresh = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 1.5, 0.0, 0.0),
+            1.5,
+            &t,
+            0,
+        );
+        assert_eq!(fresh.state.mode, "tracking");
+        assert!(
+            (fresh.state.ix - 0.1).abs() < 1e-12,
+            "ṙ^d followed while fresh"
+        );
+        let held = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 2.5, 0.0, 0.0),
+            2.5,
+            &t,
+            0,
+        );
+        assert_eq!(held.state.mode, "holding");
+        assert_eq!((held.state.ix, held.state.iy), (0.0, 0.0), "ṙ^d = 0");
+        // Held at the last reference, not extrapolated: the error is r − r^d.
+        assert!((held.state.ex + 1.0).abs() < 1e-12, "ex {}", held.state.ex);
+        let back = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 2.5, 0.0, 0.0),
+            2.5,
+            &t,
+            0,
+        );
+        assert_eq!(back.state.mode, "holding", "until a fresh reference comes");
+        r.reference = Some(reference(2.5));
+        let back = r.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 2.5, 0.0, 0.0),
+            2.5,
+            &t,
+            0,
+        );
+        assert_eq!(back.state.mode, "tracking");
+    }
+
+    #[test]
+    fn a_stale_neighbour_leaves_the_sum_until_it_returns() {
+        let mut r = robot();
+        r.reference = Some(reference(5.0));
+        let t = Timeouts::default();
+        let mut world = World::default();
+        world.states.insert(2, state(2, 5.0));
+        let heard = r.decide(
+            &Params::paper(),
+            &world,
+            &pose(1, 5.0, 1.0, 0.0),
+            5.0,
+            &t,
+            0,
+        );
+        assert_eq!(heard.state.mode, "tracking");
+        assert_eq!(heard.state.neighbours_heard, vec![2]);
+        world.states.insert(2, state(2, 5.0 - t.neighbour - 0.1));
+        r.reference = Some(reference(5.0));
+        let stale = r.decide(
+            &Params::paper(),
+            &world,
+            &pose(1, 5.0, 1.0, 0.0),
+            5.0,
+            &t,
+            0,
+        );
+        assert_eq!(stale.state.mode, "degraded");
+        assert!(stale.state.neighbours_heard.is_empty());
+        // Out of the sum: the command is that of a robot without neighbours.
+        let mut alone = robot();
+        alone.neighbours.clear();
+        alone.reference = Some(reference(5.0));
+        let d = alone.decide(
+            &Params::paper(),
+            &World::default(),
+            &pose(1, 5.0, 1.0, 0.0),
+            5.0,
+            &t,
+            0,
+        );
+        assert_eq!(
+            (stale.cmd.step_x, stale.cmd.step_y),
+            (d.cmd.step_x, d.cmd.step_y)
+        );
+        assert_ne!(
+            (heard.cmd.step_x, heard.cmd.step_y),
+            (d.cmd.step_x, d.cmd.step_y)
+        );
+        world.states.insert(2, state(2, 5.0));
+        let back = r.decide(
+            &Params::paper(),
+            &world,
+            &pose(1, 5.0, 1.0, 0.0),
+            5.0,
+            &t,
+            0,
+        );
+        assert_eq!(back.state.mode, "tracking");
+    }
+
+    #[test]
+    fn a_stale_pose_of_another_robot_is_inflated_for_a_bounded_time() {
+        let r = robot();
+        let p = Params::paper();
+        let t = Timeouts::default();
+        let mut world = World::default();
+        world.poses.insert(3, pose(3, 10.0, 2.0, 0.0));
+        let fresh = r.avoided(&p, &world, 10.0 + t.other_pose * 0.5, &t);
+        assert_eq!(fresh.len(), 1);
+        assert_eq!(fresh[0].inflation, 0.0);
+        let age = t.other_pose + 1.0;
+        let stale = r.avoided(&p, &world, 10.0 + age, &t);
+        assert_eq!(stale.len(), 1);
+        assert_eq!(
+            stale[0].position,
+            Vec2::new(2.0, 0.0),
+            "at its last position"
+        );
+        assert!((stale[0].inflation - age * p.max_speed()).abs() < 1e-12);
+        let mut worst: f64 = 0.0;
+        for k in 0..200 {
+            let a = k as f64 * 0.05;
+            for o in r.avoided(&p, &world, 10.0 + a, &t) {
+                worst = worst.max(o.inflation);
+            }
+        }
+        assert!(
+            worst <= t.other_pose_forget * p.max_speed() + 1e-12,
+            "{worst}"
+        );
+        assert!(r
+            .avoided(&p, &world, 10.0 + t.other_pose_forget + 0.01, &t)
+            .is_empty());
+    }
+
+    #[test]
+    fn a_run_time_adjacency_replaces_the_neighbours() {
+        let mut r = robot();
+        let g = Adjacency {
+            schema: SCHEMA,
+            stamp: 1.0,
+            ids: vec![1, 2, 3],
+            adjacency: vec![vec![0.0, 0.0, 2.0], vec![0.0; 3], vec![0.0; 3]],
+        };
+        assert!(r.set_neighbours(&g));
+        assert_eq!(r.neighbours, vec![(3, 2.0)]);
+        let other = Adjacency {
+            ids: vec![5, 6],
+            adjacency: vec![vec![0.0; 2]; 2],
+            ..g
+        };
+        assert!(!r.set_neighbours(&other));
+        assert_eq!(r.neighbours, vec![(3, 2.0)]);
+    }
+
+    #[test]
+    fn timeouts_are_checked() {
+        assert!(Timeouts::default().check().is_ok());
+        let bad = Timeouts {
+            own_pose: f64::NAN,
+            ..Timeouts::default()
+        };
+        assert!(bad.check().is_err());
+        let bad = Timeouts {
+            other_pose: 5.0,
+            other_pose_forget: 1.0,
+            ..Timeouts::default()
+        };
+        assert!(bad.check().is_err());
     }
 }

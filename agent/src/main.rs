@@ -34,6 +34,13 @@ struct Cli {
     /// A reference older than this (s) is held still
     #[arg(long, default_value_t = 1.0)]
     reference_timeout: f64,
+    /// Another robot's pose older than this (s) is avoided at its last position,
+    /// inflated by how far it could have walked since
+    #[arg(long, default_value_t = 0.5)]
+    other_pose_timeout: f64,
+    /// Another robot's pose older than this (s) is forgotten
+    #[arg(long, default_value_t = 3.0)]
+    other_pose_forget: f64,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -60,22 +67,17 @@ async fn main() -> ExitCode {
         Ok(s) => s,
         Err(code) => return code,
     };
-    for t in [
-        cli.neighbour_timeout,
-        cli.pose_timeout,
-        cli.reference_timeout,
-    ] {
-        if !(t.is_finite() && t > 0.0 && t <= 60.0) {
-            eprintln!("error: timeouts must be in (0, 60] s, got {t}");
-            return ExitCode::from(2);
-        }
-    }
     let timeouts = agent::Timeouts {
         neighbour: cli.neighbour_timeout,
         own_pose: cli.pose_timeout,
+        other_pose: cli.other_pose_timeout,
+        other_pose_forget: cli.other_pose_forget,
         reference: cli.reference_timeout,
-        ..agent::Timeouts::default()
     };
+    if let Err(e) = timeouts.check() {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     let opts = agent::Options {
         ids,
         rate_hz: cli.rate,

@@ -48,6 +48,9 @@ pub struct LiveOptions {
     pub localization: String,
     pub plot: bool,
     pub seed: u64,
+    /// Windows (start, length; simulated s) in which no pose is published: the
+    /// localization source falls silent, for fault tests and rehearsals.
+    pub pose_outages: Vec<(f64, f64)>,
 }
 
 #[derive(Default)]
@@ -308,7 +311,11 @@ async fn publish_instant(
         };
         bus.put(&keys.sim_truth(r.id), &truth).await?;
     }
-    if opts.localization == "truth" {
+    let silent = opts
+        .pose_outages
+        .iter()
+        .any(|&(start, len)| t + 1e-9 >= start && t < start + len - 1e-9);
+    if opts.localization == "truth" && !silent {
         for r in &world.robots {
             let (nx, ny, nt) = if opts.pose_noise_m > 0.0 || opts.pose_noise_deg > 0.0 {
                 (

@@ -61,6 +61,10 @@ enum Command {
         /// Live: seed of the pose noise
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Live: publish no pose from START for LEN simulated seconds (the
+        /// localization source falls silent), e.g. 20+3; repeatable
+        #[arg(long, value_name = "START+LEN", value_parser = parse_outage)]
+        pose_outage: Vec<(f64, f64)>,
         #[command(flatten)]
         zenoh: socioform_net::ZenohArgs,
     },
@@ -113,6 +117,23 @@ fn run_live(
     }))
 }
 
+/// `START+LEN` in simulated seconds.
+fn parse_outage(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once('+')
+        .ok_or_else(|| format!("`{s}`: expected START+LEN in seconds, e.g. 20+3"))?;
+    let num = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+    };
+    match (num(a), num(b)) {
+        (Some(start), Some(len)) if len > 0.0 && start + len <= 1e6 => Ok((start, len)),
+        _ => Err(format!("`{s}`: START ≥ 0 and LEN > 0 seconds, e.g. 20+3")),
+    }
+}
+
 fn main() -> ExitCode {
     socioform_net::cli::init_logging();
     let cli = Cli::parse();
@@ -129,6 +150,7 @@ fn main() -> ExitCode {
             wait_for_lab,
             cmd_timeout,
             seed,
+            pose_outage,
             zenoh,
         } => {
             let s = match socioform_net::cli::load_scenario(&scenario) {
@@ -158,6 +180,7 @@ fn main() -> ExitCode {
                 localization,
                 plot: !no_plot,
                 seed,
+                pose_outages: pose_outage,
             };
             run_live(s, opts, zenoh).map(|report| {
                 print!("{}", run::summary(&report));

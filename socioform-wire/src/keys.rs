@@ -84,6 +84,10 @@ impl Keys {
     pub fn sim_clock(&self) -> String {
         format!("{}/sim/clock", self.ns)
     }
+    /// The communication graph, changed at run time ([`crate::Adjacency`]).
+    pub fn config_adjacency(&self) -> String {
+        format!("{}/config/adjacency", self.ns)
+    }
     pub fn alive(&self, role: &str, id: &str) -> String {
         format!("{}/alive/{role}/{id}", self.ns)
     }
@@ -122,6 +126,7 @@ mod tests {
         assert_eq!(k.sim_truth(2), "socioform/sim/robot/2/truth");
         assert_eq!(k.sim_camera(), "socioform/sim/camera");
         assert_eq!(k.alive("agent", "4"), "socioform/alive/agent/4");
+        assert_eq!(k.config_adjacency(), "socioform/config/adjacency");
         assert_eq!(k.id_at("socioform/robot/12/cmd", 1), Some(12));
         assert_eq!(k.id_at("socioform/vlm/robot/7/pose", 2), Some(7));
         assert_eq!(k.id_at("other/robot/12/cmd", 1), None);

@@ -235,3 +235,120 @@ impl Clock {
         Ok(())
     }
 }
+
+/// Most robots an [`Adjacency`] may name.
+pub const MAX_ADJACENCY_ROBOTS: usize = 1024;
+
+/// `<ns>/config/adjacency`: the communication graph, changed at run time (an
+/// operator, a test). `ids` names the rows and columns of `adjacency` in order;
+/// entry (i, j) is a_ij ≥ 0, the weight with which robot `ids[i]` hears robot
+/// `ids[j]` in its consensus sum (0: not a neighbour). Each agent takes its own
+/// row; the diagonal is 0.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Adjacency {
+    pub schema: u32,
+    pub stamp: f64,
+    pub ids: Vec<u32>,
+    pub adjacency: Vec<Vec<f64>>,
+}
+message!(Adjacency, "adjacency", []);
+impl Adjacency {
+    fn extra_check(&self) -> Result<(), WireError> {
+        let n = self.ids.len();
+        if n == 0 || n > MAX_ADJACENCY_ROBOTS {
+            return Err(WireError::OutOfRange {
+                field: "ids",
+                value: n as f64,
+            });
+        }
+        let mut seen = std::collections::HashSet::new();
+        if !self.ids.iter().all(|id| seen.insert(*id)) {
+            return Err(WireError::Malformed {
+                kind: "adjacency",
+                message: "ids repeat".into(),
+            });
+        }
+        if self.adjacency.len() != n || self.adjacency.iter().any(|row| row.len() != n) {
+            return Err(WireError::Malformed {
+                kind: "adjacency",
+                message: format!("adjacency is not {n} × {n}, one row and column per id"),
+            });
+        }
+        for (i, row) in self.adjacency.iter().enumerate() {
+            for (j, &a) in row.iter().enumerate() {
+                finite("adjacency", a)?;
+                if !(0.0..=1000.0).contains(&a) || (i == j && a != 0.0) {
+                    return Err(WireError::OutOfRange {
+                        field: "adjacency",
+                        value: a,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Robot `id`'s neighbours and weights (its row, zeros left out), or `None` if
+    /// the graph does not name it.
+    pub fn neighbours_of(&self, id: u32) -> Option<Vec<(u32, f64)>> {
+        let i = self.ids.iter().position(|&k| k == id)?;
+        Some(
+            self.adjacency[i]
+                .iter()
+                .zip(&self.ids)
+                .filter(|(&a, _)| a > 0.0)
+                .map(|(&a, &j)| (j, a))
+                .collect(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod adjacency_tests {
+    use super::*;
+    use crate::{decode, encode, SCHEMA};
+
+    fn graph(adjacency: Vec<Vec<f64>>) -> Adjacency {
+        Adjacency {
+            schema: SCHEMA,
+            stamp: 1.0,
+            ids: vec![1, 2, 3],
+            adjacency,
+        }
+    }
+
+    #[test]
+    fn an_adjacency_round_trips_and_gives_each_robot_its_row() {
+        let g = graph(vec![
+            vec![0.0, 1.0, 0.0],
+            vec![1.0, 0.0, 0.5],
+            vec![0.0, 0.5, 0.0],
+        ]);
+        let back: Adjacency = decode(&encode(&g)).expect("decodes");
+        assert_eq!(back, g);
+        assert_eq!(g.neighbours_of(2), Some(vec![(1, 1.0), (3, 0.5)]));
+        assert_eq!(g.neighbours_of(1), Some(vec![(2, 1.0)]));
+        assert_eq!(g.neighbours_of(9), None);
+    }
+
+    #[test]
+    fn a_bad_adjacency_is_refused() {
+        let refused = |g: Adjacency| decode::<Adjacency>(&encode(&g)).is_err();
+        assert!(refused(graph(vec![vec![0.0; 3]; 2])), "too few rows");
+        assert!(refused(graph(vec![vec![0.0; 2]; 3])), "too few columns");
+        let mut g = graph(vec![vec![0.0; 3]; 3]);
+        g.adjacency[0][1] = -1.0;
+        assert!(refused(g.clone()), "negative weight");
+        g.adjacency[0][1] = f64::NAN;
+        assert!(refused(g.clone()), "NaN");
+        g.adjacency[0][1] = 0.0;
+        g.adjacency[1][1] = 1.0;
+        assert!(refused(g.clone()), "a robot its own neighbour");
+        g.adjacency[1][1] = 0.0;
+        g.ids = vec![1, 1, 2];
+        assert!(refused(g.clone()), "repeated ids");
+        g.ids = vec![];
+        g.adjacency = vec![];
+        assert!(refused(g), "empty");
+    }
+}
