@@ -3,6 +3,9 @@
 
 use std::path::PathBuf;
 
+pub mod fault_lab;
+pub mod fault_proxy;
+
 use sim_world::metrics::Report;
 use sim_world::run::simulate;
 use sim_world::world::World;
@@ -111,6 +114,8 @@ pub fn binary(name: &str) -> PathBuf {
                 "virtual-center",
                 "-p",
                 "lab",
+                "-p",
+                "socioform-net",
             ])
             .output()
             .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.display()));
