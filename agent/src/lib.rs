@@ -470,7 +470,11 @@ pub async fn run(
     watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(shutdown);
     loop {
+        // Biased: queued inputs are taken before the watchdog looks, so a robot
+        // whose pose is waiting in the queue (the process was descheduled for a
+        // moment while the clock, updated on arrival, moved on) is not called blind.
         let event = tokio::select! {
+            biased;
             _ = &mut shutdown => break,
             e = rx.recv() => match e { Some(e) => e, None => break },
             _ = watchdog.tick() => {

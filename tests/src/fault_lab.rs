@@ -235,6 +235,8 @@ impl FaultLab {
             .collect(),
             &out,
         );
+        // A client gives up if its router is not there when it starts.
+        wait_listening(router_port, Duration::from_secs(60));
         let mut sim_args: Vec<OsString> = [
             "run",
             "--live",
@@ -351,6 +353,18 @@ impl FaultLab {
     }
 }
 
+/// Waits (wall deadline `limit`) until something listens on loopback `port`.
+pub fn wait_listening(port: u16, limit: Duration) {
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < limit,
+            "nothing listens on port {port} after {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// One ground-truth sample.
 #[derive(Debug, Clone, Copy)]
 pub struct TruthSample {
@@ -364,7 +378,11 @@ pub struct TruthSample {
 /// One published agent state.
 #[derive(Debug, Clone)]
 pub struct StateSample {
+    /// The state's stamp (the stamp of the pose the agent used: a blind robot's
+    /// state carries its last pose's).
     pub t: f64,
+    /// The simulation clock the observer had heard when the state arrived.
+    pub at: f64,
     pub id: u32,
     pub mode: String,
     pub heard: Vec<u32>,
@@ -432,8 +450,11 @@ impl Observer {
                 .declare_subscriber(format!("{ns}/robot/*/state"))
                 .callback(move |s| {
                     if let Ok(m) = decode::<RobotState>(&s.payload().to_bytes()) {
-                        r.lock().expect("record").states.push(StateSample {
+                        let mut g = r.lock().expect("record");
+                        let at = g.clock;
+                        g.states.push(StateSample {
                             t: m.stamp,
+                            at,
                             id: m.id,
                             mode: m.mode,
                             heard: m.neighbours_heard,
@@ -492,13 +513,14 @@ impl Observer {
             .reduce(f64::min)
     }
 
-    /// The first state stamp ≥ `from` of robot `id` for which `f` holds.
+    /// The simulation clock (as the observer heard it) when the first state of
+    /// robot `id` for which `f` holds arrived at or after `from`.
     pub fn state_at(&self, id: u32, from: f64, f: impl Fn(&StateSample) -> bool) -> Option<f64> {
         let g = self.record.lock().expect("record");
         g.states
             .iter()
-            .filter(|s| s.id == id && s.t >= from && f(s))
-            .map(|s| s.t)
+            .filter(|s| s.id == id && s.at >= from && f(s))
+            .map(|s| s.at)
             .reduce(f64::min)
     }
 

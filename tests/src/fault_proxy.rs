@@ -73,10 +73,12 @@ impl FaultProxy {
             .enable_all()
             .build()
             .unwrap_or_else(|e| panic!("fault proxy runtime: {e}"));
-        let listener = rt
-            .block_on(TcpListener::bind("127.0.0.1:0"))
+        // Bound here, so the port is known at once; handed to the proxy's runtime
+        // (a test may call this from inside its own runtime, which must not block).
+        let std_listener = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.set_nonblocking(true).map(|_| l))
             .unwrap_or_else(|e| panic!("fault proxy bind: {e}"));
-        let port = listener
+        let port = std_listener
             .local_addr()
             .unwrap_or_else(|e| panic!("fault proxy address: {e}"))
             .port();
@@ -84,6 +86,9 @@ impl FaultProxy {
         let accepted = Arc::new(AtomicUsize::new(0));
         let count = accepted.clone();
         rt.spawn(async move {
+            let Ok(listener) = TcpListener::from_std(std_listener) else {
+                return;
+            };
             let mut seed = 0x5eed_u64;
             loop {
                 let Ok((client, _)) = listener.accept().await else {

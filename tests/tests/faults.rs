@@ -368,6 +368,24 @@ async fn fault_6_a_delayed_jittery_link_keeps_the_robot_tracking() {
         );
     }
     assert_keep_going(&tr, &[1, 2, 3, 4], 5.0, 40.0, name);
+    // The delay is really there: robot 2's state answers a pose that crossed the
+    // proxy and crosses it again, so it reaches the observer about 0.4 s later
+    // than robot 1's does (time scale 1: simulated s are wall s).
+    let lag = |id: u32| {
+        let g = obs.record.lock().expect("record");
+        let v: Vec<f64> = g
+            .states
+            .iter()
+            .filter(|s| s.id == id && s.t > 5.0 && s.t < end - 5.0)
+            .map(|s| s.at - s.t)
+            .collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let (lag1, lag2) = (lag(1), lag(2));
+    assert!(
+        lag2 >= lag1 + 0.25,
+        "{name}: robot 2's states arrive {lag2:.2} s late, robot 1's {lag1:.2} s: no delay applied?"
+    );
     let formed = recovery(&obs, &series, &[2], 1.0, name);
     line(
         name,
@@ -375,7 +393,9 @@ async fn fault_6_a_delayed_jittery_link_keeps_the_robot_tracking() {
         None,
         &format!(
             "none needed: the delay is under every timeout, robot 2 kept tracking; \
-             the fault lasts the run, formation within 0.05 m from {formed:.1} s"
+             its states {:.2} s late against robot 1's {:.2} s; \
+             the fault lasts the run, formation within 0.05 m from {formed:.1} s",
+            lag2, lag1
         ),
         None,
     );
