@@ -478,8 +478,9 @@ pub async fn run(
             _ = &mut shutdown => break,
             e = rx.recv() => match e { Some(e) => e, None => break },
             _ = watchdog.tick() => {
-                // A robot whose own pose has gone stale stops (SPEC §5).
-                let now = clock.now();
+                // A robot whose own pose has gone stale stops (SPEC §5). Under a
+                // simulation clock, stale means older than the newest instant heard.
+                let now = if clock.simulated() { clock.heard() } else { clock.now() };
                 for r in robots.values_mut() {
                     let stale = world.poses.get(&r.id).is_none_or(|q| now - q.stamp > opts.timeouts.own_pose);
                     if stale && r.reference.is_some() && world.poses.contains_key(&r.id) {
@@ -622,7 +623,7 @@ pub async fn run(
                 continue;
             }
             let now = if clock.simulated() {
-                clock.now().max(m.stamp)
+                clock.heard().max(m.stamp)
             } else {
                 socioform_net::clock::wall_now()
             };

@@ -65,6 +65,16 @@ impl FollowedClock {
         }
     }
 
+    /// The newest simulated instant heard, not advanced (wall time before any):
+    /// what a staleness check compares with, so that a simulator that stalls for
+    /// a moment (its world frozen with it) does not make every input look stale.
+    pub fn heard(&self) -> f64 {
+        match self.last.lock().ok().and_then(|g| *g) {
+            Some(t) => t.sim,
+            None => wall_now(),
+        }
+    }
+
     /// Simulated seconds per wall second (1 for wall time).
     pub fn scale(&self) -> f64 {
         self.last

@@ -239,6 +239,20 @@ async fn fault_1_an_agents_link_cut_for_5_s_stops_its_robot_and_the_group_recove
     .await;
 }
 
+/// 1b. The same link blackholed for 5 s (open but silent, as a hung switch): Zenoh
+/// notices only after its lease, the simulator's command timeout stops the robot
+/// first.
+#[tokio::test(flavor = "multi_thread")]
+async fn fault_1b_an_agents_link_blackholed_for_5_s_stops_its_robot_and_the_group_recovers() {
+    cut_off_robot_2(
+        "link-blackhole",
+        true,
+        |lab| lab.proxy().blackhole(),
+        |lab| lab.proxy().restore(),
+    )
+    .await;
+}
+
 /// 2. One agent killed with SIGKILL mid-run, restarted 5 s later.
 #[tokio::test(flavor = "multi_thread")]
 async fn fault_2_a_killed_agent_stops_its_robot_and_rejoins_when_restarted() {
