@@ -296,10 +296,12 @@ pub async fn run(
         tokens.push(bus.alive(&keys.alive("agent", &id.to_string())).await?);
     }
     {
-        let c = clock.clone();
+        let (c, drops) = (clock.clone(), bus.drops.clone());
         subs.push(
-            bus.subscribe::<Clock, _>(&keys.sim_clock(), move |_, m| {
-                c.tick(m.stamp, m.time_scale, m.running)
+            bus.subscribe::<Clock, _>(&keys.sim_clock(), move |key, m| {
+                if !c.tick(m.stamp, m.time_scale, m.running) {
+                    drops.drop_one("clock", "out-of-sequence", key);
+                }
             })
             .await?,
         );
@@ -311,10 +313,15 @@ pub async fn run(
     };
     {
         let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
+        let known: std::collections::HashSet<u32> = scenario.robots.iter().map(|r| r.id).collect();
         subs.push(
             bus.subscribe::<RobotPose, _>(&keys.robot_pose_all(), move |key, m| {
                 if k.id_at(key, 2) != Some(m.id) {
                     drops.drop_one("robot-pose", "id-mismatch", key);
+                    return;
+                }
+                if !known.contains(&m.id) {
+                    drops.drop_one("robot-pose", "unknown-id", key);
                     return;
                 }
                 forward(&tx, &drops, Event::Pose(m));
@@ -324,10 +331,16 @@ pub async fn run(
     }
     {
         let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
+        let known: std::collections::HashSet<u32> =
+            scenario.obstacles.iter().map(|o| o.id).collect();
         subs.push(
             bus.subscribe::<ObstaclePose, _>(&keys.obstacle_pose_all(), move |key, m| {
                 if k.id_at(key, 2) != Some(m.id) {
                     drops.drop_one("obstacle-pose", "id-mismatch", key);
+                    return;
+                }
+                if !known.contains(&m.id) {
+                    drops.drop_one("obstacle-pose", "unknown-id", key);
                     return;
                 }
                 forward(&tx, &drops, Event::Obstacle(m));

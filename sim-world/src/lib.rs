@@ -12,6 +12,7 @@
 //! - [`bench`]: the hall benchmark (`sim-world bench`).
 
 pub mod bench;
+pub mod drops;
 pub mod grid;
 pub mod latency;
 pub mod live;

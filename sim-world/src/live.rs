@@ -82,21 +82,29 @@ pub async fn run_live(
     // answers an instant not yet published is dropped.
     let now_bits = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));
     let _cmd_sub = {
-        let (inbox, arrived, k, drops, known) = (
+        let (inbox, arrived, k, drops, known, now_bits) = (
             inbox.clone(),
             arrived.clone(),
             keys.clone(),
             bus.drops.clone(),
             known.clone(),
+            now_bits.clone(),
         );
         bus.subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |key, m| {
             if k.id_at(key, 1) != Some(m.id) || !known.contains(&m.id) {
                 drops.drop_one("step-cmd", "unknown-id", key);
                 return;
             }
+            let now = f64::from_bits(now_bits.load(std::sync::atomic::Ordering::Relaxed));
+            if m.answers > now + 1e-6 {
+                drops.drop_one("step-cmd", "future-stamp", key);
+                return;
+            }
             if let Ok(mut g) = inbox.lock() {
                 if g.cmds.get(&m.id).is_none_or(|old| m.answers >= old.answers) {
                     g.cmds.insert(m.id, m);
+                } else {
+                    drops.drop_one("step-cmd", "stale", key);
                 }
             }
             arrived.notify_one();
@@ -258,7 +266,10 @@ pub async fn run_live(
     csv.sample(&world)?;
     csv.finish()?;
     let report = recorder.report(&world, "live", &opts.localization);
-    write_json_atomic(&opts.out.join("report.json"), &report)?;
+    write_json_atomic(
+        &opts.out.join("report.json"),
+        &crate::drops::with_dropped(&report, &bus.drops.snapshot())?,
+    )?;
     if opts.plot {
         let p = trajectory_plot(&world, &samples);
         plot::trajectories_png(&p, &opts.out.join("trajectories.png"))

@@ -2,7 +2,7 @@
 //! `trajectories.csv`, `report.json` and `trajectories.png`.
 
 use std::fs::{self, File};
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -18,17 +18,20 @@ pub const CSV_HEADER: &str = "t,id,x,y,theta";
 /// Streams trajectory samples to a CSV file, flushed once per simulated second so a
 /// crash loses at most the last second.
 pub struct TrajectoryWriter {
-    out: BufWriter<File>,
+    out: File,
+    /// Lines since the last flush: written whole, once per simulated second, so
+    /// a crash leaves whole lines up to the last second.
+    pending: Vec<u8>,
     last_flush_t: f64,
 }
 
 impl TrajectoryWriter {
     pub fn create(path: &Path) -> anyhow::Result<Self> {
-        let f = File::create(path).with_context(|| format!("create {}", path.display()))?;
-        let mut out = BufWriter::new(f);
+        let mut out = File::create(path).with_context(|| format!("create {}", path.display()))?;
         writeln!(out, "{CSV_HEADER}")?;
         Ok(TrajectoryWriter {
             out,
+            pending: Vec::with_capacity(64 * 1024),
             last_flush_t: 0.0,
         })
     }
@@ -36,21 +39,27 @@ impl TrajectoryWriter {
     pub fn sample(&mut self, world: &World) -> anyhow::Result<()> {
         for r in &world.robots {
             writeln!(
-                self.out,
+                self.pending,
                 "{:.3},{},{:.5},{:.5},{:.5}",
                 world.t, r.id, r.pose.x, r.pose.y, r.pose.theta
             )?;
         }
         if world.t - self.last_flush_t >= 1.0 {
-            self.out.flush()?;
+            self.flush()?;
             self.last_flush_t = world.t;
         }
         Ok(())
     }
 
+    fn flush(&mut self) -> anyhow::Result<()> {
+        self.out.write_all(&self.pending)?;
+        self.pending.clear();
+        Ok(())
+    }
+
     pub fn finish(mut self) -> anyhow::Result<()> {
-        self.out.flush()?;
-        self.out.get_ref().sync_all()?;
+        self.flush()?;
+        self.out.sync_all()?;
         Ok(())
     }
 }

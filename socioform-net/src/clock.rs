@@ -13,6 +13,12 @@ struct Tick {
     running: bool,
 }
 
+/// How far (simulated s) a clock tick may run ahead of the last one's prediction.
+pub const CLOCK_SLACK: f64 = 1.0;
+
+/// After this many wall seconds without an accepted tick, any tick is accepted.
+pub const CLOCK_SILENCE: f64 = 2.0;
+
 /// Shared among a process's tasks; cheap to clone.
 #[derive(Debug, Clone, Default)]
 pub struct FollowedClock {
@@ -28,16 +34,30 @@ pub fn wall_now() -> f64 {
 }
 
 impl FollowedClock {
-    /// Notes a simulation clock message.
-    pub fn tick(&self, sim: f64, scale: f64, running: bool) {
-        if let Ok(mut g) = self.last.lock() {
-            *g = Some(Tick {
-                sim,
-                at: Instant::now(),
-                scale,
-                running,
-            });
+    /// Notes a simulation clock message, unless it does not follow from the last
+    /// one: a clock that runs backward, or ahead of the last tick by more than the
+    /// wall time since allows (scaled, plus [`CLOCK_SLACK`]), is refused and `false`
+    /// returned. A clock silent for [`CLOCK_SILENCE`] wall seconds accepts any tick,
+    /// so a restarted simulator, or a process that was stopped, follows again.
+    pub fn tick(&self, sim: f64, scale: f64, running: bool) -> bool {
+        let Ok(mut g) = self.last.lock() else {
+            return false;
+        };
+        if let Some(last) = *g {
+            let waited = last.at.elapsed().as_secs_f64();
+            let behind = sim < last.sim - 1e-6;
+            let ahead = sim > last.sim + waited * last.scale + CLOCK_SLACK;
+            if waited < CLOCK_SILENCE && (behind || ahead) {
+                return false;
+            }
         }
+        *g = Some(Tick {
+            sim,
+            at: Instant::now(),
+            scale,
+            running,
+        });
+        true
     }
 
     /// True once a simulation clock has been heard.
@@ -72,5 +92,22 @@ impl FollowedClock {
             .ok()
             .and_then(|g| g.map(|t| t.scale))
             .unwrap_or(1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_clock_that_jumps_is_refused_and_one_that_follows_is_taken() {
+        let c = FollowedClock::default();
+        assert!(c.tick(10.0, 4.0, true));
+        assert!(c.tick(10.05, 4.0, true));
+        assert!(!c.tick(1e9, 4.0, true), "far future");
+        assert!(!c.tick(-5.0, 4.0, true), "far past");
+        assert!(!c.tick(0.0, 4.0, true), "back to the start");
+        assert!(c.tick(10.1, 4.0, true));
+        assert!((c.now() - 10.1).abs() < 1.0);
     }
 }

@@ -9,6 +9,7 @@
 //!   counting what is dropped;
 //! - [`shutdown`]: SIGINT/SIGTERM as a future.
 
+pub mod acl;
 pub mod args;
 pub mod bus;
 pub mod cli;

@@ -45,6 +45,23 @@ pub fn finite(field: &'static str, v: f64) -> Result<(), WireError> {
     }
 }
 
+/// Largest magnitude of a stamp (s): wall time since the Unix epoch is about 2e9.
+pub const MAX_ABS_STAMP: f64 = 1e12;
+
+/// Largest magnitude of any other number of a message (metres, m/s, radians): a
+/// lab is tens of metres across, so anything past this is garbage, not a place.
+pub const MAX_ABS_VALUE: f64 = 1e6;
+
+/// `Ok` if `v` is finite and `|v| <= max`.
+pub fn bounded(field: &'static str, v: f64, max: f64) -> Result<(), WireError> {
+    finite(field, v)?;
+    if v.abs() <= max {
+        Ok(())
+    } else {
+        Err(WireError::OutOfRange { field, value: v })
+    }
+}
+
 /// Encodes a message as JSON.
 pub fn encode<M: Message>(m: &M) -> Vec<u8> {
     // Serialising plain structs of numbers and strings cannot fail; a non-finite
@@ -146,6 +163,11 @@ mod tests {
             ..pose()
         });
         assert_eq!(decode::<RobotPose>(&q).unwrap_err().cause(), "out-of-range");
+        let far = encode(&RobotPose { x: 1e300, ..pose() });
+        assert_eq!(
+            decode::<RobotPose>(&far).unwrap_err().cause(),
+            "out-of-range"
+        );
         let big = vec![b' '; MAX_JSON_BYTES + 1];
         assert_eq!(decode::<RobotPose>(&big).unwrap_err().cause(), "too-large");
         assert_eq!(

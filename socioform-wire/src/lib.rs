@@ -9,6 +9,7 @@
 //!   another schema version, or not finite, with a typed [`WireError`].
 
 pub mod codec;
+pub mod fuzz;
 pub mod keys;
 pub mod msg;
 

@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::codec::{finite, WireError};
+use crate::codec::{bounded, WireError};
 
 /// What every message can tell of itself for the codec.
 pub trait Message: Serialize + for<'de> Deserialize<'de> {
@@ -28,8 +28,8 @@ macro_rules! message {
                 self.stamp
             }
             fn check(&self) -> Result<(), WireError> {
-                finite("stamp", self.stamp)?;
-                $(finite(stringify!($f), self.$f)?;)*
+                bounded("stamp", self.stamp, crate::codec::MAX_ABS_STAMP)?;
+                $(bounded(stringify!($f), self.$f, crate::codec::MAX_ABS_VALUE)?;)*
                 self.extra_check()
             }
         }

@@ -3,6 +3,12 @@
 
 use std::path::PathBuf;
 
+pub mod acl;
+pub mod bad_input;
+pub mod signals;
+
+pub use signals::signal;
+
 use sim_world::metrics::Report;
 use sim_world::run::simulate;
 use sim_world::world::World;
@@ -111,6 +117,8 @@ pub fn binary(name: &str) -> PathBuf {
                 "virtual-center",
                 "-p",
                 "lab",
+                "-p",
+                "socioform-net",
             ])
             .output()
             .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.display()));
@@ -166,6 +174,17 @@ pub struct LiveLab {
 impl LiveLab {
     /// Starts sim-world (listening), virtual-center and one agent per id.
     pub fn start(scenario: &str, time_scale: f64, ids: &[u32], tag: &str) -> LiveLab {
+        LiveLab::start_with(scenario, time_scale, ids, tag, &["--no-plot"])
+    }
+
+    /// As [`LiveLab::start`], with sim-world's extra flags instead of `--no-plot`.
+    pub fn start_with(
+        scenario: &str,
+        time_scale: f64,
+        ids: &[u32],
+        tag: &str,
+        sim_flags: &[&str],
+    ) -> LiveLab {
         let scenario = workspace()
             .join("deploy/scenarios")
             .join(format!("{scenario}.toml"));
@@ -173,13 +192,9 @@ impl LiveLab {
         let port = free_port();
         let namespace = format!("test-{tag}-{}", std::process::id());
         let sim = std::process::Command::new(binary("sim-world"))
-            .args([
-                "run",
-                "--live",
-                "--no-plot",
-                "--time-scale",
-                &time_scale.to_string(),
-            ])
+            .args(["run", "--live"])
+            .args(sim_flags)
+            .args(["--time-scale", &time_scale.to_string()])
             .arg("--scenario")
             .arg(&scenario)
             .arg("--out")
@@ -307,7 +322,7 @@ impl LiveLab {
     }
 }
 
-fn log(dir: &std::path::Path, name: &str) -> std::process::Stdio {
+pub fn log(dir: &std::path::Path, name: &str) -> std::process::Stdio {
     std::fs::File::create(dir.join(format!("{name}.log")))
         .map(std::process::Stdio::from)
         .unwrap_or_else(|_| std::process::Stdio::null())

@@ -79,9 +79,13 @@ pub async fn run(
     let _clock_sub = {
         let clock = clock.clone();
         let tick = tick.clone();
-        bus.subscribe::<Clock, _>(&keys.sim_clock(), move |_, c| {
-            clock.tick(c.stamp, c.time_scale, c.running);
-            tick.notify_one();
+        let drops = bus.drops.clone();
+        bus.subscribe::<Clock, _>(&keys.sim_clock(), move |key, c| {
+            if clock.tick(c.stamp, c.time_scale, c.running) {
+                tick.notify_one();
+            } else {
+                drops.drop_one("clock", "out-of-sequence", key);
+            }
         })
         .await?
     };
@@ -106,6 +110,6 @@ pub async fn run(
             }
         }
     }
-    tracing::info!("virtual-center stopping");
+    tracing::info!(dropped = ?bus.drops.snapshot(), "virtual-center stopping");
     Ok(())
 }

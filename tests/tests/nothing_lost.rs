@@ -1,0 +1,227 @@
+//! Nothing lost (SPEC §5): SIGINT or SIGTERM to `lab` or to `sim-world` mid-run
+//! leaves a complete output directory; SIGKILL of sim-world leaves a
+//! trajectories.csv of whole rows up to the last simulated second before the kill.
+
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use socioform_tests::signals::whole_rows;
+use socioform_tests::{binary, scenario, scratch, signal, workspace, LiveLab};
+use socioform_wire::{decode, Truth};
+
+/// The newest truth stamp heard, for knowing where the run is.
+async fn follow_truth(
+    lab: &LiveLab,
+) -> (
+    zenoh::Session,
+    Arc<Mutex<f64>>,
+    zenoh::pubsub::Subscriber<()>,
+) {
+    let session = lab.session().await;
+    let now = Arc::new(Mutex::new(0.0f64));
+    let n2 = now.clone();
+    let sub = session
+        .declare_subscriber(format!("{}/sim/robot/*/truth", lab.namespace))
+        .callback(move |s| {
+            if let Ok(t) = decode::<Truth>(&s.payload().to_bytes()) {
+                let mut g = n2.lock().unwrap_or_else(|e| e.into_inner());
+                *g = g.max(t.stamp);
+            }
+        })
+        .await
+        .expect("subscribe truth");
+    (session, now, sub)
+}
+
+fn wait_until(what: &str, limit: Duration, f: impl Fn() -> bool) {
+    let start = Instant::now();
+    while !f() {
+        assert!(start.elapsed() < limit, "{what} not within {limit:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn wait_exit(child: &mut std::process::Child, limit: Duration) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            return s;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "process did not exit within {limit:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A complete output directory: whole rows up to at least `reached` (minus one
+/// sample period), a report that parses and covers the run, and the plot.
+fn assert_complete(out: &Path, reached: f64) {
+    let s = scenario("paper-fig10");
+    let rows = whole_rows(&out.join("trajectories.csv"));
+    let last = rows.iter().map(|r| r.0).fold(0.0, f64::max);
+    println!(
+        "{}: {} rows up to t = {last:.2} s (stopped at {reached:.2} s)",
+        out.display(),
+        rows.len()
+    );
+    assert!(
+        last + s.sample_period + s.dt >= reached,
+        "trajectories end at {last} s, the run reached {reached} s"
+    );
+    assert!(
+        last < s.duration,
+        "the run was not stopped mid-way: trajectories reach {last} s"
+    );
+    let text = std::fs::read_to_string(out.join("report.json")).expect("report.json");
+    let report: serde_json::Value = serde_json::from_str(&text).expect("report.json is JSON");
+    assert_eq!(report["mode"], "live");
+    assert_eq!(
+        report["robots"].as_array().map(Vec::len),
+        Some(s.robots.len()),
+        "report: {report}"
+    );
+    assert!(
+        report["dropped"]["total"].is_u64(),
+        "report has no dropped section"
+    );
+    let png = std::fs::read(out.join("trajectories.png")).expect("trajectories.png");
+    assert!(
+        png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000,
+        "trajectories.png is not a whole PNG ({} bytes)",
+        png.len()
+    );
+}
+
+async fn stop_sim_world_mid_run(sig: &str) {
+    let mut lab = LiveLab::start_with("paper-fig10", 4.0, &[1, 2, 3, 4], "stop-sim", &[]);
+    let (session, now, _sub) = follow_truth(&lab).await;
+    let now2 = now.clone();
+    wait_until("the run at 8 s", Duration::from_secs(120), move || {
+        *now2.lock().unwrap_or_else(|e| e.into_inner()) >= 8.0
+    });
+    let reached = *now.lock().unwrap_or_else(|e| e.into_inner());
+    signal(lab.sim.id(), sig);
+    let status = wait_exit(&mut lab.sim, Duration::from_secs(60));
+    assert!(
+        status.success(),
+        "sim-world exited with {status} on SIG{sig}"
+    );
+    assert_complete(&lab.out, reached);
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn sigint_to_sim_world_mid_run_leaves_a_complete_output_directory() {
+    stop_sim_world_mid_run("INT").await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_to_sim_world_mid_run_leaves_a_complete_output_directory() {
+    stop_sim_world_mid_run("TERM").await;
+}
+
+/// `lab up` as a child, stopped by `sig` once trajectories.csv has reached 8 s.
+fn stop_lab_mid_run(sig: &str, code: i32) {
+    let out = scratch("stop-lab");
+    let mut child = std::process::Command::new(binary("lab"))
+        .args(["up", "--time-scale", "4"])
+        .arg("--scenario")
+        .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
+        .arg("--out")
+        .arg(&out)
+        .stdout(
+            std::fs::File::create(out.join("lab-stdout.log"))
+                .map(std::process::Stdio::from)
+                .expect("log"),
+        )
+        .stderr(
+            std::fs::File::create(out.join("lab-stderr.log"))
+                .map(std::process::Stdio::from)
+                .expect("log"),
+        )
+        .spawn()
+        .expect("start lab");
+    let csv = out.join("trajectories.csv");
+    let reached = |csv: &Path| -> f64 {
+        std::fs::read_to_string(csv)
+            .ok()
+            .and_then(|t| {
+                t.lines()
+                    .rev()
+                    .find_map(|l| l.split(',').next()?.parse::<f64>().ok())
+            })
+            .unwrap_or(0.0)
+    };
+    let start = Instant::now();
+    while reached(&csv) < 8.0 {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            panic!("lab exited with {s} before 8 s; see {}", out.display());
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(180),
+            "the run did not reach 8 s; see {}",
+            out.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let at = reached(&csv);
+    signal(child.id(), sig);
+    let status = wait_exit(&mut child, Duration::from_secs(60));
+    assert_eq!(
+        status.code(),
+        Some(code),
+        "lab exited with {status} on SIG{sig}; see {}",
+        out.display()
+    );
+    assert_complete(&out, at);
+}
+
+#[test]
+fn sigint_to_lab_mid_run_leaves_a_complete_output_directory() {
+    stop_lab_mid_run("INT", 130);
+}
+
+#[test]
+fn sigterm_to_lab_mid_run_leaves_a_complete_output_directory() {
+    stop_lab_mid_run("TERM", 143);
+}
+
+/// SIGKILL gives sim-world no chance to write: what is on disk must still be
+/// whole rows, up to the last simulated second before the kill.
+#[tokio::test(flavor = "multi_thread")]
+async fn sigkill_of_sim_world_leaves_trajectories_readable_up_to_the_last_second() {
+    let s = scenario("paper-fig10");
+    let mut lab = LiveLab::start("paper-fig10", 4.0, &[1, 2, 3, 4], "kill-sim");
+    let (session, now, _sub) = follow_truth(&lab).await;
+    let now2 = now.clone();
+    wait_until("the run at 10.5 s", Duration::from_secs(120), move || {
+        *now2.lock().unwrap_or_else(|e| e.into_inner()) >= 10.5
+    });
+    lab.sim.kill().expect("SIGKILL sim-world");
+    let _ = lab.sim.wait();
+    // The newest truth heard is at most what the simulator had reached.
+    let reached = *now.lock().unwrap_or_else(|e| e.into_inner());
+    let rows = whole_rows(&lab.out.join("trajectories.csv"));
+    let last = rows.iter().map(|r| r.0).fold(0.0, f64::max);
+    println!(
+        "killed at t >= {reached:.2} s; trajectories.csv has {} whole rows up to {last:.2} s",
+        rows.len()
+    );
+    assert!(
+        last >= reached - 1.0 - s.sample_period - s.dt,
+        "trajectories end at {last} s, more than a second before the kill at {reached} s"
+    );
+    // Every instant written is written for every robot.
+    let mut per_t: std::collections::BTreeMap<i64, usize> = Default::default();
+    for r in &rows {
+        *per_t.entry((r.0 * 1e3).round() as i64).or_default() += 1;
+    }
+    assert!(
+        per_t.values().all(|&n| n % s.robots.len() == 0),
+        "an instant is missing robots"
+    );
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+}
