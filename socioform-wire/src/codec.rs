@@ -168,6 +168,18 @@ mod tests {
             decode::<RobotPose>(&far).unwrap_err().cause(),
             "out-of-range"
         );
+        // Wall-time stamps (real robots) are in range; a command's `answers` too.
+        let wall = StepCmd {
+            schema: SCHEMA,
+            stamp: 1.8e9,
+            id: 1,
+            step_x: 0.05,
+            step_y: 0.0,
+            step_theta: 0.0,
+            period: 0.5,
+            answers: 1.8e9,
+        };
+        assert_eq!(decode::<StepCmd>(&encode(&wall)), Ok(wall));
         let big = vec![b' '; MAX_JSON_BYTES + 1];
         assert_eq!(decode::<RobotPose>(&big).unwrap_err().cause(), "too-large");
         assert_eq!(

@@ -176,13 +176,11 @@ pub struct StepCmd {
     /// The stamp of the pose this command answers.
     pub answers: f64,
 }
-message!(
-    StepCmd,
-    "step-cmd",
-    [step_x, step_y, step_theta, period, answers]
-);
+message!(StepCmd, "step-cmd", [step_x, step_y, step_theta, period]);
 impl StepCmd {
     fn extra_check(&self) -> Result<(), WireError> {
+        // A stamp, bounded as stamps are (wall time is about 2e9 s).
+        bounded("answers", self.answers, crate::codec::MAX_ABS_STAMP)?;
         if self.period.is_nan() || self.period <= 0.0 {
             return Err(WireError::OutOfRange {
                 field: "period",

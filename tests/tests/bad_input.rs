@@ -229,12 +229,12 @@ async fn garbage_on_every_key_crashes_nothing_and_reaches_no_robot() {
             );
         }
 
-        // sim-world's report names what it dropped, by key group and cause.
+        // sim-world's report names what it dropped, by key group and cause. (JSON has
+        // no NaN: `NaN`, `1e999` and `null` where a number belongs are `malformed`.)
         let cmd = &report["dropped"]["by_key"]["robot/*/cmd"];
         for cause in [
             "malformed",
             "wrong-schema",
-            "non-finite",
             "out-of-range",
             "too-large",
             "unknown-id",
