@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::codec::{finite, WireError};
+use crate::codec::{bounded, WireError};
 
 /// What every message can tell of itself for the codec.
 pub trait Message: Serialize + for<'de> Deserialize<'de> {
@@ -28,8 +28,8 @@ macro_rules! message {
                 self.stamp
             }
             fn check(&self) -> Result<(), WireError> {
-                finite("stamp", self.stamp)?;
-                $(finite(stringify!($f), self.$f)?;)*
+                bounded("stamp", self.stamp, crate::codec::MAX_ABS_STAMP)?;
+                $(bounded(stringify!($f), self.$f, crate::codec::MAX_ABS_VALUE)?;)*
                 self.extra_check()
             }
         }
@@ -176,13 +176,11 @@ pub struct StepCmd {
     /// The stamp of the pose this command answers.
     pub answers: f64,
 }
-message!(
-    StepCmd,
-    "step-cmd",
-    [step_x, step_y, step_theta, period, answers]
-);
+message!(StepCmd, "step-cmd", [step_x, step_y, step_theta, period]);
 impl StepCmd {
     fn extra_check(&self) -> Result<(), WireError> {
+        // A stamp, bounded as stamps are (wall time is about 2e9 s).
+        bounded("answers", self.answers, crate::codec::MAX_ABS_STAMP)?;
         if self.period.is_nan() || self.period <= 0.0 {
             return Err(WireError::OutOfRange {
                 field: "period",
