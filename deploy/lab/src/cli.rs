@@ -33,6 +33,9 @@ pub enum Command {
     /// Ctrl-C stops sim-world first (it writes its outputs), waits up to 10 s for it, then
     /// stops the others (SIGTERM, SIGKILL after 5 s). A second Ctrl-C kills everything at once.
     Up(UpArgs),
+    /// Judge a finished run from its output directory (the paper acceptance, and a
+    /// fault's effect on the faulty robots); exit 0 if it passed, 1 if not
+    Check(crate::check::CheckArgs),
 }
 
 /// How the robots are localized.
@@ -157,7 +160,9 @@ mod tests {
     fn defaults() {
         let cli = Cli::try_parse_from(["lab", "up", "--scenario", "s.toml", "--out", "o"])
             .expect("parses");
-        let Command::Up(up) = cli.command;
+        let Command::Up(up) = cli.command else {
+            panic!("not up")
+        };
         assert_eq!(up.time_scale, 1.0);
         assert_eq!(up.localization, Localization::Truth);
         assert_eq!(up.namespace, "socioform");

@@ -15,7 +15,9 @@
 //! - [`output`]: docker-compose style prefixes, colour, the log file, one writer thread.
 //! - [`report`]: the summary of sim-world's `report.json`.
 //! - [`up`]: `lab up` wired together, and its exit status.
+//! - [`check`]: `lab check`, the judgement of a finished run (with or without a fault).
 
+mod check;
 mod cli;
 mod output;
 mod plan;
@@ -31,5 +33,6 @@ fn main() -> ExitCode {
     let cli = cli::Cli::parse();
     match cli.command {
         cli::Command::Up(args) => up::up(args),
+        cli::Command::Check(args) => check::check(args),
     }
 }

@@ -147,7 +147,9 @@ mod tests {
     fn up(extra: &[&str]) -> UpArgs {
         let mut args = vec!["lab", "up", "--scenario", "s.toml", "--out", "out/x"];
         args.extend_from_slice(extra);
-        let Command::Up(up) = Cli::try_parse_from(args).expect("parses").command;
+        let Command::Up(up) = Cli::try_parse_from(args).expect("parses").command else {
+            panic!("not up")
+        };
         up
     }
 

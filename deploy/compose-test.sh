@@ -1,0 +1,300 @@
+#!/usr/bin/env bash
+# The docker-compose lab's test: builds the image, runs the paper scenario in the
+# lab (deploy/docker-compose.yml) and checks its report, then runs five faults at
+# the container level, each in a fresh run of the lab:
+#
+#   1. disconnect   one agent's container off the lab network for 5 s
+#   2. pause        one agent's container paused for 5 s (a hung robot computer)
+#   3. kill         one agent's container killed, started again 5 s later
+#   4. lossy-link   30% packet loss and 100 ms delay on one agent's link for 5 s
+#                   (tc netem in the container's network namespace, from the host)
+#   5. router       the router's container restarted
+#
+# Each run is judged by `lab check` (deploy/lab/src/check.rs): no two robot centres
+# under 0.40 m, the faulty robot reacts as SPEC §5 says, the others keep walking,
+# and afterwards every goal is reached with every formation's final RMS ≤ 0.05 m.
+# One summary line per case, then `N passed, M failed`; exit 1 if any failed.
+# The lab is always torn down, whatever happens (a trap).
+#
+# Environment: SOCIOFORM_TIME_SCALE (2), SOCIOFORM_LOCALIZATION (truth | vision),
+# SOCIOFORM_TEST_OUT (out/compose-test), SOCIOFORM_CASES (all: "paper disconnect
+# pause kill lossy-link router"), CARGO_TARGET_DIR (target). Needs root for nsenter.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT="$PWD"
+
+TIME_SCALE="${SOCIOFORM_TIME_SCALE:-2}"
+OUT_ROOT="${SOCIOFORM_TEST_OUT:-$ROOT/out/compose-test}"
+CASES="${SOCIOFORM_CASES:-paper disconnect pause kill lossy-link router}"
+FAULT_AT=12      # simulated s: every robot is walking then
+FAULT_WALL_S=5   # how long a fault lasts (wall s)
+RUN_DEADLINE_S=300
+PROJECT="socioform-test-$$"
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
+BIN="$(cd "$CARGO_TARGET_DIR" 2>/dev/null && pwd || echo "$CARGO_TARGET_DIR")/release"
+
+say() { printf '==> %s\n' "$*" >&2; }
+now() { date +%s.%N; }
+elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
+
+# docker compose (v2 plugin) or docker-compose (v1), whichever answers.
+if docker compose version >/dev/null 2>&1; then
+  COMPOSE=(docker compose)
+elif command -v docker-compose >/dev/null 2>&1 && docker-compose version >/dev/null 2>&1; then
+  COMPOSE=(docker-compose)
+else
+  echo "error: neither \`docker compose\` nor \`docker-compose\` works here" >&2
+  exit 1
+fi
+FILES=(-f "$ROOT/deploy/docker-compose.yml")
+if [[ "${SOCIOFORM_LOCALIZATION:-truth}" == vision ]]; then
+  FILES+=(-f "$ROOT/deploy/docker-compose.vision.yml")
+fi
+compose() { "${COMPOSE[@]}" -p "$PROJECT" "${FILES[@]}" "$@"; }
+
+teardown() {
+  compose down --volumes --remove-orphans --timeout 5 >/dev/null 2>&1 || true
+}
+trap teardown EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+
+# A port on the host's 127.0.0.1 nobody listens on, for the router's published port.
+free_port() {
+  local p
+  for _ in $(seq 50); do
+    p=$((20000 + RANDOM % 40000))
+    if ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then
+      echo "$p"
+      return 0
+    fi
+  done
+  return 1
+}
+PORT="$(free_port)"
+export SOCIOFORM_ROUTER_PORT="$PORT" SOCIOFORM_TIME_SCALE="$TIME_SCALE"
+
+say "building the image (deploy/build-image.sh)"
+build_log="$(mktemp)"
+if ! deploy/build-image.sh 2>&1 | tee "$build_log" >&2; then
+  echo "error: the image did not build" >&2
+  exit 1
+fi
+IMAGE_LINE="$(grep -o 'built .*' "$build_log" | tail -1)"
+rm -f "$build_log"
+for b in lab socioform-probe; do
+  [[ -x "$BIN/$b" ]] || {
+    echo "error: $BIN/$b is missing after the release build" >&2
+    exit 1
+  }
+done
+say "compose: ${COMPOSE[*]} ($("${COMPOSE[@]}" version --short 2>/dev/null || echo '?')), project $PROJECT, router on 127.0.0.1:$PORT, time scale $TIME_SCALE"
+
+# Asks the lab over the router's published port (socioform-probe, see its --help).
+probe() {
+  "$BIN/socioform-probe" --mode client --connect "tcp/127.0.0.1:$PORT" \
+    --no-multicast-scouting "$@" 2>/dev/null
+}
+# The same, retried until it answers or DEADLINE (s) passes (the router may be coming back).
+probe_until() {
+  local end=$((SECONDS + $1))
+  shift
+  until probe "$@"; do
+    ((SECONDS < end)) || return 1
+    sleep 0.2
+  done
+}
+cid() { compose ps -q "$1"; }
+state() { docker inspect -f "$2" "$1" 2>/dev/null; }
+
+# Waits (deadline in s) until the container has exited.
+wait_exited() {
+  local id="$1" end=$((SECONDS + $2))
+  while [[ "$(state "$id" '{{.State.Status}}')" != exited ]]; do
+    ((SECONDS < end)) || return 1
+    sleep 0.5
+  done
+}
+
+# Acceptance 2: one running container per robot agent.
+one_container_per_agent() {
+  local svc n
+  for svc in agent-1 agent-2 agent-3 agent-4; do
+    n="$(compose ps -q "$svc" | grep -c . || true)"
+    if [[ "$n" != 1 || "$(state "$(cid "$svc")" '{{.State.Running}}')" != true ]]; then
+      echo "$svc has $n containers (running: $(state "$(cid "$svc")" '{{.State.Running}}'))"
+      return 1
+    fi
+  done
+}
+
+# Every container but one: id, start time and restart count (to see that none stopped).
+others_snapshot() {
+  local svc
+  for svc in router virtual-center agent-1 agent-2 agent-3 agent-4 sim-world; do
+    [[ "$svc" == "$1" ]] && continue
+    state "$(cid "$svc")" "$svc {{.State.Running}} {{.State.StartedAt}} {{.RestartCount}}"
+  done
+}
+
+# The faults: apply SERVICE / lift SERVICE. They set NOTE for the summary line.
+NOTE=""
+LAB_NET=""
+apply_disconnect() {
+  # shellcheck disable=SC2016 # a Go template, not a shell expression
+  LAB_NET="$(state "$(cid "$1")" '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}')"
+  LAB_NET="${LAB_NET%% *}"
+  docker network disconnect "$LAB_NET" "$(cid "$1")" >/dev/null
+}
+lift_disconnect() { docker network connect "$LAB_NET" "$(cid "$1")" >/dev/null; }
+apply_pause() { docker pause "$(cid "$1")" >/dev/null; }
+lift_pause() { docker unpause "$(cid "$1")" >/dev/null; }
+KILL_BEFORE=""
+apply_kill() {
+  KILL_BEFORE="$(others_snapshot "$1")"
+  docker kill "$(cid "$1")" >/dev/null
+}
+lift_kill() {
+  local id after
+  id="$(cid "$1")"
+  NOTE="restarts by docker meanwhile: $(state "$id" '{{.RestartCount}}')"
+  docker start "$id" >/dev/null
+  after="$(others_snapshot "$1")"
+  if [[ "$after" != "$KILL_BEFORE" ]]; then
+    NOTE="$NOTE; ANOTHER CONTAINER STOPPED OR RESTARTED: before [$KILL_BEFORE] after [$after]"
+    return 1
+  fi
+  NOTE="$NOTE; the 6 other containers kept running"
+}
+LOSSY_PID=""
+LOSSY_HOW=""
+apply_lossy-link() {
+  LOSSY_PID="$(state "$(cid "$1")" '{{.State.Pid}}')"
+  local err
+  if err="$(nsenter -t "$LOSSY_PID" -n tc qdisc add dev eth0 root netem loss 30% delay 100ms 2>&1)"; then
+    LOSSY_HOW=netem
+    NOTE="tc netem loss 30% delay 100ms on eth0"
+  elif [[ "$err" == *"qdisc kind is unknown"* ]]; then
+    # This kernel has no sch_netem (nor tc classifiers): drop 30% of the packets
+    # both ways with iptables instead. No delay can be added here.
+    nsenter -t "$LOSSY_PID" -n iptables -I OUTPUT -m statistic --mode random --probability 0.3 -j DROP
+    nsenter -t "$LOSSY_PID" -n iptables -I INPUT -m statistic --mode random --probability 0.3 -j DROP
+    LOSSY_HOW=iptables
+    NOTE="the kernel lacks sch_netem: 30% loss both ways by iptables, NO 100 ms delay"
+  else
+    echo "tc netem: $err" >&2
+    return 1
+  fi
+}
+lift_lossy-link() {
+  if [[ "$LOSSY_HOW" == netem ]]; then
+    nsenter -t "$LOSSY_PID" -n tc qdisc del dev eth0 root
+  else
+    nsenter -t "$LOSSY_PID" -n iptables -D OUTPUT -m statistic --mode random --probability 0.3 -j DROP
+    nsenter -t "$LOSSY_PID" -n iptables -D INPUT -m statistic --mode random --probability 0.3 -j DROP
+  fi
+}
+apply_router() { docker stop --time 5 "$(cid router)" >/dev/null; }
+lift_router() { docker start "$(cid router)" >/dev/null; }
+
+PASSED=0
+FAILED=0
+SUMMARY=()
+BASELINE=""
+
+# run_case NAME [FAULT SERVICE FAULTY EXPECT]
+run_case() {
+  local name="$1" fault="${2:-}" svc="${3:-}" faulty="${4:-}" expect="${5:-}"
+  local out="$OUT_ROOT/$name" why="" figures="" line t_up t_moving moved t0 t0b t1 sim rc
+  rm -rf "$out"
+  mkdir -p "$out"
+  NOTE=""
+  say "case $name: up"
+  t_up="$(now)"
+  if ! SOCIOFORM_OUT="$out" compose up -d >"$out/compose-up.log" 2>&1; then
+    why="docker-compose up failed (see $out/compose-up.log)"
+  elif ! moved="$(probe moving --timeout 180)"; then
+    why="the robots never moved"
+  else
+    t_moving="$(now)"
+    compose ps >"$out/compose-ps.txt" 2>&1 || true
+    if ! why="$(one_container_per_agent)"; then
+      :
+    elif [[ -n "$fault" ]]; then
+      why=""
+      if ! t0="$(probe clock --running --at-least "$FAULT_AT" --timeout 120)"; then
+        why="no running clock at t = $FAULT_AT s"
+      elif ! "apply_$fault" "$svc"; then
+        why="the fault could not be applied: $NOTE"
+      else
+        t0b="$(probe clock --running --timeout 10 || echo "$t0")"
+        say "case $name: $fault on $svc at t = $t0 s (applied by $t0b s); lifting in ${FAULT_WALL_S} s"
+        sleep "$FAULT_WALL_S" # the fault's length, not a wait for anything
+        if ! "lift_$fault" "$svc"; then
+          why="lifting the fault failed: $NOTE"
+        elif ! t1="$(probe_until 60 clock --running --timeout 5)"; then
+          why="the clock did not run again within 60 s of lifting the fault"
+        fi
+      fi
+    fi
+  fi
+  sim="$(cid sim-world || true)"
+  if [[ -z "$why" ]]; then
+    if ! wait_exited "$sim" "$RUN_DEADLINE_S"; then
+      why="sim-world did not end the run within ${RUN_DEADLINE_S} s"
+    elif rc="$(state "$sim" '{{.State.ExitCode}}')" && [[ "$rc" != 0 ]]; then
+      why="sim-world exited with $rc"
+    fi
+  fi
+  compose logs --no-color >"$out/compose.log" 2>&1 || true
+  teardown
+  if [[ -z "$why" ]]; then
+    local check=("$BIN/lab" check --out "$out")
+    [[ -n "$BASELINE" && "$BASELINE" != "$out" ]] && check+=(--baseline "$BASELINE")
+    if [[ -n "$fault" ]]; then
+      check+=(--faulty "$faulty" --fault-start "$t0" --fault-end "$t1" --expect "$expect")
+    fi
+    "${check[@]}" >"$out/check.txt" 2>&1 && rc=0 || rc=$?
+    figures="$(head -1 "$out/check.txt")"
+    if ((rc != 0)); then
+      why="$(grep -E '^(FAIL|error)' "$out/check.txt" | tr '\n' ' ')"
+      [[ -n "$why" ]] || why="lab check exited with $rc"
+    fi
+  fi
+  line="up→moving $(elapsed "$t_up" "${t_moving:-$t_up}") s (first moved at t = ${moved:-?} s)"
+  [[ -n "$fault" && -n "${t0:-}" ]] && line="$line; fault t = ${t0}–${t1:-?} s (applied by ${t0b:-?} s)"
+  [[ -n "$figures" ]] && line="$line; $figures"
+  [[ -n "$NOTE" ]] && line="$line; $NOTE"
+  if [[ -z "$why" ]]; then
+    PASSED=$((PASSED + 1))
+    SUMMARY+=("PASS  $(printf '%-11s' "$name") $line")
+  else
+    FAILED=$((FAILED + 1))
+    SUMMARY+=("FAIL  $(printf '%-11s' "$name") $line — $why (outputs: $out)")
+  fi
+  say "${SUMMARY[-1]}"
+  [[ "$name" == paper && -z "$why" ]] && BASELINE="$out"
+  return 0
+}
+
+mkdir -p "$OUT_ROOT"
+for c in $CASES; do
+  case "$c" in
+    paper) run_case paper ;;
+    disconnect) run_case disconnect disconnect agent-1 1 stop ;;
+    pause) run_case pause pause agent-2 2 stop ;;
+    kill) run_case kill kill agent-3 3 stop ;;
+    lossy-link) run_case lossy-link lossy-link agent-4 4 degrade ;;
+    router) run_case router router router all stop ;;
+    *)
+      echo "error: unknown case $c" >&2
+      exit 2
+      ;;
+  esac
+done
+
+echo
+echo "image: $IMAGE_LINE"
+printf '%s\n' "${SUMMARY[@]}"
+echo "$PASSED passed, $FAILED failed"
+((FAILED == 0))
