@@ -116,7 +116,11 @@ LABEL org.opencontainers.image.title="socioform" \\
 EOF
 
 say "docker build $IMAGE:$version"
-docker build --quiet -t "$IMAGE:$version" -t "$IMAGE:latest" "$ctx" >/dev/null
+if ! docker build -t "$IMAGE:$version" -t "$IMAGE:latest" "$ctx" >"$ctx/build.log" 2>&1; then
+  cat "$ctx/build.log" >&2
+  echo "error: docker build failed" >&2
+  exit 1
+fi
 bytes="$(docker image inspect -f '{{.Size}}' "$IMAGE:$version")"
 say "built $IMAGE:$version and $IMAGE:latest: $(awk -v b="$bytes" 'BEGIN { printf "%.1f MiB", b / 1048576 }') ($bytes bytes)"
 

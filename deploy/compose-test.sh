@@ -18,7 +18,8 @@
 #
 # Environment: SOCIOFORM_TIME_SCALE (2), SOCIOFORM_LOCALIZATION (truth | vision),
 # SOCIOFORM_TEST_OUT (out/compose-test), SOCIOFORM_CASES (all: "paper disconnect
-# pause kill lossy-link router"), CARGO_TARGET_DIR (target). Needs root for nsenter.
+# pause kill lossy-link router"), SOCIOFORM_NO_BUILD=1 (use the release binaries
+# already built), SOCIOFORM_IMAGE, CARGO_TARGET_DIR (target). Needs root for nsenter.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT="$PWD"
@@ -55,7 +56,7 @@ compose() { "${COMPOSE[@]}" -p "$PROJECT" "${FILES[@]}" "$@"; }
 teardown() {
   compose down --volumes --remove-orphans --timeout 5 >/dev/null 2>&1 || true
 }
-trap teardown EXIT
+trap 'teardown; rm -f "${TMP_ERR:-}"' EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
@@ -76,7 +77,9 @@ export SOCIOFORM_ROUTER_PORT="$PORT" SOCIOFORM_TIME_SCALE="$TIME_SCALE"
 
 say "building the image (deploy/build-image.sh)"
 build_log="$(mktemp)"
-if ! deploy/build-image.sh 2>&1 | tee "$build_log" >&2; then
+build_args=()
+[[ "${SOCIOFORM_NO_BUILD:-0}" == 1 ]] && build_args+=(--no-build)
+if ! deploy/build-image.sh "${build_args[@]}" 2>&1 | tee "$build_log" >&2; then
   echo "error: the image did not build" >&2
   exit 1
 fi
@@ -104,7 +107,11 @@ probe_until() {
     sleep 0.2
   done
 }
-cid() { compose ps -q "$1"; }
+# A service's container (the labels both compose tools set; `compose ps` is slow in v1).
+cid() {
+  docker ps -aq --filter "label=com.docker.compose.project=$PROJECT" \
+    --filter "label=com.docker.compose.service=$1"
+}
 state() { docker inspect -f "$2" "$1" 2>/dev/null; }
 
 # Waits (deadline in s) until the container has exited.
@@ -120,7 +127,7 @@ wait_exited() {
 one_container_per_agent() {
   local svc n
   for svc in agent-1 agent-2 agent-3 agent-4; do
-    n="$(compose ps -q "$svc" | grep -c . || true)"
+    n="$(cid "$svc" | grep -c . || true)"
     if [[ "$n" != 1 || "$(state "$(cid "$svc")" '{{.State.Running}}')" != true ]]; then
       echo "$svc has $n containers (running: $(state "$(cid "$svc")" '{{.State.Running}}'))"
       return 1
@@ -147,25 +154,28 @@ apply_disconnect() {
   docker network disconnect "$LAB_NET" "$(cid "$1")" >/dev/null
 }
 lift_disconnect() { docker network connect "$LAB_NET" "$(cid "$1")" >/dev/null; }
-apply_pause() { docker pause "$(cid "$1")" >/dev/null; }
-lift_pause() { docker unpause "$(cid "$1")" >/dev/null; }
-KILL_BEFORE=""
-apply_kill() {
-  KILL_BEFORE="$(others_snapshot "$1")"
-  docker kill "$(cid "$1")" >/dev/null
-}
-lift_kill() {
-  local id after
+# `docker pause` freezes the container's cgroup; the freeze can fail while a health
+# check is being started in it ("unable to freeze"): try again, a few times.
+apply_pause() {
+  local id end=$((SECONDS + 3))
   id="$(cid "$1")"
-  NOTE="restarts by docker meanwhile: $(state "$id" '{{.RestartCount}}')"
-  docker start "$id" >/dev/null
-  after="$(others_snapshot "$1")"
-  if [[ "$after" != "$KILL_BEFORE" ]]; then
-    NOTE="$NOTE; ANOTHER CONTAINER STOPPED OR RESTARTED: before [$KILL_BEFORE] after [$after]"
-    return 1
-  fi
-  NOTE="$NOTE; the 6 other containers kept running"
+  until docker pause "$id" >/dev/null 2>"$TMP_ERR"; do
+    if ((SECONDS >= end)); then
+      NOTE="docker pause: $(cat "$TMP_ERR")"
+      return 1
+    fi
+    sleep 0.1
+  done
 }
+lift_pause() { docker unpause "$(cid "$1")" >/dev/null; }
+apply_kill() { docker kill "$(cid "$1")" >/dev/null; }
+lift_kill() {
+  local id
+  id="$(cid "$1")"
+  NOTE="restarts by docker while it was down: $(state "$id" '{{.RestartCount}}')"
+  docker start "$id" >/dev/null
+}
+TMP_ERR="$(mktemp)"
 LOSSY_PID=""
 LOSSY_HOW=""
 apply_lossy-link() {
@@ -205,37 +215,58 @@ BASELINE=""
 # run_case NAME [FAULT SERVICE FAULTY EXPECT]
 run_case() {
   local name="$1" fault="${2:-}" svc="${3:-}" faulty="${4:-}" expect="${5:-}"
-  local out="$OUT_ROOT/$name" why="" figures="" line t_up t_moving moved t0 t0b t1 sim rc
+  local out="$OUT_ROOT/$name" why="" figures="" line t_up t_moving moved t0 t0b t1 w0 w1 sim rc before after
   rm -rf "$out"
   mkdir -p "$out"
   NOTE=""
   say "case $name: up"
+  # Watch for the robots' first steps from before `up`: the probe retries until the
+  # router answers, hears the poses of the gathering lab, and returns at the first step.
+  (probe_until 240 moving --timeout 240 >"$out/moving.txt" && now >"$out/moving.wall") &
+  local watcher=$!
   t_up="$(now)"
   if ! SOCIOFORM_OUT="$out" compose up -d >"$out/compose-up.log" 2>&1; then
     why="docker-compose up failed (see $out/compose-up.log)"
-  elif ! moved="$(probe moving --timeout 180)"; then
+    kill "$watcher" 2>/dev/null || true
+    wait "$watcher" 2>/dev/null || true
+  elif ! wait "$watcher"; then
     why="the robots never moved"
   else
-    t_moving="$(now)"
-    compose ps >"$out/compose-ps.txt" 2>&1 || true
-    if ! why="$(one_container_per_agent)"; then
-      :
-    elif [[ -n "$fault" ]]; then
-      why=""
+    t_moving="$(cat "$out/moving.wall")"
+    moved="$(cat "$out/moving.txt")"
+    if [[ -n "$fault" ]]; then
+      # Every container but the faulty one, to see afterwards that none stopped.
+      before="$(others_snapshot "$svc")"
       if ! t0="$(probe clock --running --at-least "$FAULT_AT" --timeout 120)"; then
         why="no running clock at t = $FAULT_AT s"
-      elif ! "apply_$fault" "$svc"; then
+      elif w0="$(now)" && ! "apply_$fault" "$svc"; then
         why="the fault could not be applied: $NOTE"
       else
-        t0b="$(probe clock --running --timeout 10 || echo "$t0")"
+        # When the fault had surely taken hold: the clock read after applying it, or
+        # (the router being down) the wall time the command took, in simulated time.
+        w1="$(now)"
+        t0b="$(probe clock --running --timeout 2 ||
+          awk -v t="$t0" -v a="$w0" -v b="$w1" -v k="$TIME_SCALE" 'BEGIN { printf "%.3f", t + (b - a) * k }')"
         say "case $name: $fault on $svc at t = $t0 s (applied by $t0b s); lifting in ${FAULT_WALL_S} s"
         sleep "$FAULT_WALL_S" # the fault's length, not a wait for anything
         if ! "lift_$fault" "$svc"; then
           why="lifting the fault failed: $NOTE"
         elif ! t1="$(probe_until 60 clock --running --timeout 5)"; then
           why="the clock did not run again within 60 s of lifting the fault"
+        else
+          after="$(others_snapshot "$svc")"
+          if [[ "$after" != "$before" ]]; then
+            why="another container stopped or restarted: before [$before] after [$after]"
+          elif [[ "$svc" != router ]]; then
+            NOTE="${NOTE:+$NOTE; }the 6 other containers kept running"
+          fi
         fi
       fi
+    fi
+    # Acceptance 2: one container per agent, shown by `compose ps` during the run.
+    compose ps >"$out/compose-ps.txt" 2>&1 || true
+    if [[ -z "$why" ]] && ! why="$(one_container_per_agent)"; then
+      :
     fi
   fi
   sim="$(cid sim-world || true)"
@@ -252,7 +283,10 @@ run_case() {
     local check=("$BIN/lab" check --out "$out")
     [[ -n "$BASELINE" && "$BASELINE" != "$out" ]] && check+=(--baseline "$BASELINE")
     if [[ -n "$fault" ]]; then
-      check+=(--faulty "$faulty" --fault-start "$t0" --fault-end "$t1" --expect "$expect")
+      # The fault took hold between the readings t0 and t0b: that much more slack,
+      # plus half a second for the clock's reading.
+      check+=(--faulty "$faulty" --fault-start "$t0" --fault-end "$t1" --expect "$expect"
+        --allowance "$(awk -v a="$t0" -v b="$t0b" 'BEGIN { printf "%.3f", b - a + 0.5 }')")
     fi
     "${check[@]}" >"$out/check.txt" 2>&1 && rc=0 || rc=$?
     figures="$(head -1 "$out/check.txt")"
@@ -261,7 +295,7 @@ run_case() {
       [[ -n "$why" ]] || why="lab check exited with $rc"
     fi
   fi
-  line="up→moving $(elapsed "$t_up" "${t_moving:-$t_up}") s (first moved at t = ${moved:-?} s)"
+  line="up→moving $(elapsed "$t_up" "${t_moving:-$t_up}") s (first step heard at t = ${moved:-?})"
   [[ -n "$fault" && -n "${t0:-}" ]] && line="$line; fault t = ${t0}–${t1:-?} s (applied by ${t0b:-?} s)"
   [[ -n "$figures" ]] && line="$line; $figures"
   [[ -n "$NOTE" ]] && line="$line; $NOTE"

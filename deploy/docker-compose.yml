@@ -31,6 +31,7 @@ x-process: &process
     - ./scenarios:/scenarios:ro
   environment:
     RUST_LOG: ${RUST_LOG:-info}
+    NO_COLOR: "1"
   # A robot computer's process comes back after a crash or a reboot of the engine.
   restart: unless-stopped
   stop_grace_period: 10s

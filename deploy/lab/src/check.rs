@@ -40,6 +40,9 @@ const WALKING_MPS: f64 = 0.02;
 /// Keeping going: a robot that is not faulty walks at least this far (m) during
 /// the fault's window.
 const KEEPS_GOING_M: f64 = 0.05;
+/// The stop that answers a fault lasts at least this long (simulated s): a robot
+/// also stands for a sample now and then when a command comes late.
+const MIN_STOP_S: f64 = 1.0;
 /// Degrading: the faulty robot stands for at least this much more of the window
 /// (a fraction) than in the fault-free run.
 const MORE_STANDING: f64 = 0.05;
@@ -512,7 +515,7 @@ fn react(
     let speed_before = mean_speed(track, f.start - 1.0, f.start).unwrap_or(0.0);
     let stood = standing_intervals(track)
         .into_iter()
-        .find(|&(a, b)| a >= f.start - args.allowance && b > a + 1e-9 && b >= f.start);
+        .find(|&(a, b)| a >= f.start - args.allowance && b >= f.start && b - a >= MIN_STOP_S);
     Reaction {
         id,
         speed_before,
@@ -791,6 +794,22 @@ mod tests {
             "{:?}",
             v.failures
         );
+        // A one-sample stand (a late command) before the stop is not the stop.
+        let mut blip = walker(0.0, 1.0, 0.1, 30.0, Some((10.5, 16.0)));
+        for s in blip
+            .iter_mut()
+            .filter(|s| s.0 > 10.0 - 1e-9 && s.0 < 10.5 - 1e-9)
+        {
+            s.1 -= 0.01;
+        }
+        let v = judge(
+            &a,
+            &report(1.0, true, 0.0),
+            &tracks(walker(0.0, 0.0, 0.1, 30.0, None), blip),
+            None,
+            Some(&stop_fault(10.0, 15.0)),
+        );
+        assert!(v.figures.contains("stood 10.5-16.0 s"), "{}", v.figures);
         // Stopping too late: fails.
         let late = tracks(
             walker(0.0, 0.0, 0.1, 30.0, None),

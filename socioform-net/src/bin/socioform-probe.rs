@@ -113,7 +113,7 @@ async fn ask(
                 .recv()
                 .await
                 .ok_or_else(|| anyhow!("clock channel closed"))?;
-            println!("{stamp}");
+            println!("{stamp:.3}");
             Ok(())
         }
         Question::Moving { min_m } => {
@@ -136,7 +136,7 @@ async fn ask(
                 .recv()
                 .await
                 .ok_or_else(|| anyhow!("truth channel closed"))?;
-            println!("{stamp} robot {id}");
+            println!("{stamp:.3} s (robot {id})");
             Ok(())
         }
     }
@@ -156,13 +156,24 @@ async fn main() -> ExitCode {
     let deadline = Duration::from_secs_f64(cli.timeout);
     let question = cli.question;
     let zenoh = cli.zenoh;
-    let result = tokio::time::timeout(
-        deadline,
-        socioform_net::cli::with_session(&zenoh, |bus, keys| ask(bus, keys, question)),
-    )
+    let result = tokio::time::timeout(deadline, async {
+        let keys = zenoh.keys()?;
+        let session = zenoh.open().await?;
+        ask(socioform_net::Bus::new(session), keys, question).await
+    })
     .await
     .unwrap_or_else(|_| Err(anyhow!("no answer within {} s", cli.timeout)));
-    socioform_net::cli::exit(result)
+    // The answer is out as soon as it is known: the session is not closed (the router
+    // sees the link end with the process), so a caller that times events by the
+    // probe's return waits for no handshake.
+    let _ = std::io::Write::flush(&mut std::io::stdout());
+    match result {
+        Ok(()) => std::process::exit(0),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1)
+        }
+    }
 }
 
 #[cfg(test)]
