@@ -208,7 +208,8 @@ pub fn standing_fraction(track: &Track, from: f64, to: f64) -> f64 {
         .iter()
         .map(|&(a, b)| (b.min(to) - a.max(from)).max(0.0))
         .sum();
-    stood / (to - from)
+    // An empty sum is -0.0: printed as "-0%" otherwise.
+    (stood + 0.0) / (to - from)
 }
 
 /// How far the robot walked within [from, to] (m).
@@ -708,6 +709,11 @@ mod tests {
         assert!((standing_fraction(&w, 3.0, 7.0) - 0.5).abs() < 1e-9);
         assert!((mean_speed(&w, 2.0, 3.0).expect("speed") - 0.1).abs() < 1e-9);
         assert!((walked(&w, 4.0, 6.0)).abs() < 1e-12);
+        let never = walker(0.0, 0.0, 0.1, 10.0, None);
+        assert_eq!(
+            format!("{:.0}", 100.0 * standing_fraction(&never, 3.0, 7.0)),
+            "0"
+        );
     }
 
     #[test]
