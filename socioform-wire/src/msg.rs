@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::codec::{bounded, WireError};
+use crate::codec::{bounded, finite, WireError};
 
 /// What every message can tell of itself for the codec.
 pub trait Message: Serialize + for<'de> Deserialize<'de> {
