@@ -69,6 +69,7 @@ pub fn hall(n: usize, seed: u64, speed: f64, duration: f64) -> anyhow::Result<Sc
             id: k as u32 + 1,
             start: *p,
             heading_deg: None,
+            marker: None,
         })
         .collect();
     let groups = pts
@@ -108,10 +109,12 @@ pub fn hall(n: usize, seed: u64, speed: f64, duration: f64) -> anyhow::Result<Sc
             id: 1,
             center: centre,
             radius: OBSTACLE_RADIUS,
+            marker: None,
         }],
         walls,
         groups,
         topology: None,
+        camera: None,
     };
     Ok(Scenario::from_file(file)?)
 }

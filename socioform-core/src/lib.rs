@@ -17,9 +17,12 @@
 //! - [`safety`]: the half-plane safety layer that keeps bodies apart.
 //! - [`walking`]: world velocity → NAO steps within the limits, and integration.
 //! - [`control`]: one robot's control step (eq. 9) built from all of the above.
+//! - [`camera`]: the overhead camera: pinhole, radial distortion, pose; pixels to
+//!   points of a plane at a height and back.
 //! - [`scenario`]: scenario files (TOML text) → a checked [`scenario::Scenario`].
 //! - [`error`]: the configuration errors.
 
+pub mod camera;
 pub mod consensus;
 pub mod control;
 pub mod error;

@@ -8,6 +8,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::{Deserialize, Serialize};
 
+use crate::camera::{Camera, Intrinsics};
 use crate::error::ConfigError;
 use crate::geometry::{rotate, Pose, Vec2};
 use crate::params::{Params, PRESETS};
@@ -50,6 +51,10 @@ pub struct ScenarioFile {
     pub groups: Vec<GroupEntry>,
     #[serde(default)]
     pub topology: Option<TopologyEntry>,
+    /// The overhead camera (sim-world renders it, vlm-server calibrates from it);
+    /// default: [`CameraEntry::default`], which covers the paper's area.
+    #[serde(default)]
+    pub camera: Option<CameraEntry>,
 }
 
 fn default_dt() -> f64 {
@@ -77,6 +82,10 @@ pub struct RobotEntry {
     /// Start heading (degrees); default: the heading of its group's virtual center.
     #[serde(default)]
     pub heading_deg: Option<f64>,
+    /// The ArUco marker (DICT_4X4_50 id, 0–49) on its head; default: the robot's id
+    /// when it is at most 49, else none.
+    #[serde(default)]
+    pub marker: Option<u32>,
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -85,6 +94,211 @@ pub struct CircleEntry {
     pub id: u32,
     pub center: [f64; 2],
     pub radius: f64,
+    /// The ArUco marker (DICT_4X4_50 id, 0–49) on top of it; default: 49 for the
+    /// first circle, 48 for the second, and so on.
+    #[serde(default)]
+    pub marker: Option<u32>,
+}
+
+/// The `[camera]` section: the overhead camera. Every key has a default; the
+/// defaults cover the paper's area (about 8 m × 2.5 m, x from −0.9 to 7.9 m and y
+/// from −1.7 to 3.3 m at head height) from 5 m up.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraEntry {
+    /// Image size (pixels). Default 1280 × 720.
+    pub width: u32,
+    pub height: u32,
+    /// Frames per second (simulated). Default 10 (one frame per control step).
+    pub fps: f64,
+    /// Horizontal field of view (degrees), used when `fx` is not given. Default 90°.
+    pub hfov_deg: f64,
+    /// Focal lengths and principal point (pixels); default: from `hfov_deg`, square
+    /// pixels, the image's centre.
+    pub fx: Option<f64>,
+    pub fy: Option<f64>,
+    pub cx: Option<f64>,
+    pub cy: Option<f64>,
+    /// Radial distortion (OpenCV's k1, k2). Default −0.05, 0 (a mild barrel).
+    pub k1: f64,
+    pub k2: f64,
+    /// The floor point under the camera (m). Default [3.5, 0.8].
+    pub position: [f64; 2],
+    /// The camera's height above the floor (m). Default 5.
+    pub height_m: f64,
+    /// The world direction of the image's right (degrees). Default 0 (x right, y up).
+    pub yaw_deg: f64,
+    /// The markers' side, black border included (m). Default 0.16.
+    pub marker_size_m: f64,
+    /// Height of the markers above the floor (m): a NAO's head. Default 0.56.
+    pub marker_height_m: f64,
+    /// Standard deviation of the sensor noise (grey levels of 255). Default 3.
+    pub noise: f64,
+    /// Exposure (s): the motion blur of a moving marker. Default 0.02.
+    pub exposure_s: f64,
+}
+
+impl Default for CameraEntry {
+    fn default() -> Self {
+        CameraEntry {
+            width: 1280,
+            height: 720,
+            fps: 10.0,
+            hfov_deg: 90.0,
+            fx: None,
+            fy: None,
+            cx: None,
+            cy: None,
+            k1: -0.05,
+            k2: 0.0,
+            position: [3.5, 0.8],
+            height_m: 5.0,
+            yaw_deg: 0.0,
+            marker_size_m: 0.16,
+            marker_height_m: 0.56,
+            noise: 3.0,
+            exposure_s: 0.02,
+        }
+    }
+}
+
+/// The checked camera of a scenario.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraSpec {
+    pub camera: Camera,
+    pub fps: f64,
+    pub marker_size: f64,
+    pub marker_height: f64,
+    pub noise: f64,
+    pub exposure: f64,
+}
+
+/// The number of markers of the DICT_4X4_50 dictionary.
+pub const MARKER_IDS: u32 = 50;
+
+impl CameraEntry {
+    /// Checks the section; keys are named `camera.<key>`.
+    pub fn check(&self) -> Result<CameraSpec, ConfigError> {
+        let key = |k: &str| format!("camera.{k}");
+        for (k, v) in [("width", self.width), ("height", self.height)] {
+            if !(16..=8192).contains(&v) {
+                return Err(ConfigError::OutOfRange {
+                    key: key(k),
+                    value: v.to_string(),
+                    allowed: "a size in [16, 8192] pixels".into(),
+                });
+            }
+        }
+        check_range(
+            key("fps"),
+            self.fps,
+            0.1,
+            1000.0,
+            "a rate in [0.1, 1000] Hz",
+        )?;
+        check_range(
+            key("hfov_deg"),
+            self.hfov_deg,
+            1.0,
+            150.0,
+            "an angle in [1, 150] degrees",
+        )?;
+        let (w, h) = (f64::from(self.width), f64::from(self.height));
+        let f0 = w / 2.0 / (self.hfov_deg.to_radians() / 2.0).tan();
+        let pick = |k: &str, v: Option<f64>, default: f64, hi: f64| {
+            let v = v.unwrap_or(default);
+            check_range(key(k), v, 0.0, hi, &format!("a value in [0, {hi}] pixels")).map(|_| v)
+        };
+        let fx = pick("fx", self.fx, f0, 1e6)?;
+        let fy = pick("fy", self.fy, self.fx.unwrap_or(f0), 1e6)?;
+        let cx = pick("cx", self.cx, w / 2.0, w)?;
+        let cy = pick("cy", self.cy, h / 2.0, h)?;
+        for (k, v) in [("fx", fx), ("fy", fy)] {
+            if v < 1.0 {
+                return Err(ConfigError::OutOfRange {
+                    key: key(k),
+                    value: v.to_string(),
+                    allowed: "a focal length of at least 1 pixel".into(),
+                });
+            }
+        }
+        check_range(key("k1"), self.k1, -1.0, 1.0, "a coefficient in [-1, 1]")?;
+        check_range(key("k2"), self.k2, -1.0, 1.0, "a coefficient in [-1, 1]")?;
+        let intrinsics = Intrinsics {
+            fx,
+            fy,
+            cx,
+            cy,
+            k1: self.k1,
+            k2: self.k2,
+        };
+        // The distortion must stay monotonic over the image, or pixels do not map
+        // back to single rays.
+        let corner = ((w.max(w - cx) / fx).powi(2) + (h.max(h - cy) / fy).powi(2)).sqrt();
+        let r2 = corner * corner;
+        if 1.0 + 3.0 * self.k1 * r2 + 5.0 * self.k2 * r2 * r2 <= 0.05 {
+            return Err(ConfigError::Invalid {
+                key: key("k1"),
+                message: format!(
+                    "the distortion (k1 = {}, k2 = {}) folds the image over within its corners; \
+                     expected a milder one",
+                    self.k1, self.k2
+                ),
+            });
+        }
+        let position = check_point(key("position"), self.position)?;
+        check_range(
+            key("height_m"),
+            self.height_m,
+            0.5,
+            100.0,
+            "a height in [0.5, 100] m",
+        )?;
+        check_range(
+            key("yaw_deg"),
+            self.yaw_deg,
+            -360.0,
+            360.0,
+            "an angle in [-360, 360] degrees",
+        )?;
+        check_range(
+            key("marker_size_m"),
+            self.marker_size_m,
+            0.01,
+            2.0,
+            "a size in [0.01, 2] m",
+        )?;
+        check_range(
+            key("marker_height_m"),
+            self.marker_height_m,
+            0.0,
+            self.height_m - 0.1,
+            "a height in [0, camera.height_m − 0.1] m",
+        )?;
+        check_range(key("noise"), self.noise, 0.0, 100.0, "a level in [0, 100]")?;
+        check_range(
+            key("exposure_s"),
+            self.exposure_s,
+            0.0,
+            1.0,
+            "a time in [0, 1] s",
+        )?;
+        Ok(CameraSpec {
+            camera: Camera::overhead(
+                self.width,
+                self.height,
+                intrinsics,
+                position,
+                self.height_m,
+                self.yaw_deg.to_radians(),
+            ),
+            fps: self.fps,
+            marker_size: self.marker_size_m,
+            marker_height: self.marker_height_m,
+            noise: self.noise,
+            exposure: self.exposure_s,
+        })
+    }
 }
 
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -147,6 +361,8 @@ pub struct RobotSpec {
     pub group: usize,
     /// Offset in the formation frame.
     pub offset: Vec2,
+    /// The ArUco marker on its head, if any.
+    pub marker: Option<u32>,
 }
 
 /// One group of a checked scenario.
@@ -164,6 +380,8 @@ pub struct GroupSpec {
 pub struct ObstacleSpec {
     pub id: u32,
     pub shape: Obstacle,
+    /// The ArUco marker on top of it (circles only).
+    pub marker: Option<u32>,
 }
 
 /// A checked scenario, ready to run.
@@ -185,6 +403,8 @@ pub struct Scenario {
     /// For each robot (by index), its neighbours in the communication graph:
     /// (robot index, a_ij), a_ij > 0.
     pub neighbours: Vec<Vec<(usize, f64)>>,
+    /// The overhead camera.
+    pub camera: CameraSpec,
 }
 
 fn parse_err(origin: &str, message: impl Into<String>) -> ConfigError {
@@ -384,6 +604,7 @@ impl Scenario {
                     center: c,
                     radius: o.radius,
                 },
+                marker: None,
             });
         }
         let mut next_wall_id = obstacle_ids
@@ -416,6 +637,7 @@ impl Scenario {
             obstacles.push(ObstacleSpec {
                 id,
                 shape: Obstacle::Wall { a, b },
+                marker: None,
             });
         }
 
@@ -567,9 +789,13 @@ impl Scenario {
                     start: Pose::new(r.start[0], r.start[1], theta),
                     group: g,
                     offset: offsets[k],
+                    marker: None,
                 }
             })
             .collect();
+        let mut robots = robots;
+        assign_markers(&f, &mut robots, &mut obstacles)?;
+        let camera = f.camera.clone().unwrap_or_default().check()?;
 
         let neighbours = resolve_topology(f.topology.as_ref(), &index_of, &groups, robots.len())?;
 
@@ -587,6 +813,7 @@ impl Scenario {
             groups,
             obstacles,
             neighbours,
+            camera,
         })
     }
 
@@ -616,6 +843,66 @@ impl Scenario {
     pub fn shapes(&self) -> Vec<Obstacle> {
         self.obstacles.iter().map(|o| o.shape).collect()
     }
+}
+
+/// Gives every robot and round obstacle its marker: the one its entry names, else
+/// the default (a robot: its id if at most 49; the k-th circle: 49 − k, if no robot
+/// has it). Markers must be DICT_4X4_50 ids and unique.
+fn assign_markers(
+    f: &ScenarioFile,
+    robots: &mut [RobotSpec],
+    obstacles: &mut [ObstacleSpec],
+) -> Result<(), ConfigError> {
+    let mut taken: BTreeMap<u32, String> = BTreeMap::new();
+    let mut take = |key: String, m: u32| -> Result<(), ConfigError> {
+        if m >= MARKER_IDS {
+            return Err(ConfigError::OutOfRange {
+                key,
+                value: m.to_string(),
+                allowed: format!("a DICT_4X4_50 marker id in [0, {}]", MARKER_IDS - 1),
+            });
+        }
+        if let Some(other) = taken.insert(m, key.clone()) {
+            return Err(ConfigError::Invalid {
+                key,
+                message: format!("marker {m} is already worn by `{other}`; markers must be unique"),
+            });
+        }
+        Ok(())
+    };
+    for (k, r) in f.robots.iter().enumerate() {
+        if let Some(m) = r.marker {
+            take(format!("robots[{k}].marker"), m)?;
+            robots[k].marker = Some(m);
+        }
+    }
+    let explicit_obstacles: BTreeSet<u32> = f.obstacles.iter().filter_map(|o| o.marker).collect();
+    for (k, o) in f.obstacles.iter().enumerate() {
+        if let Some(m) = o.marker {
+            take(format!("obstacles[{k}].marker"), m)?;
+            obstacles[k].marker = Some(m);
+        }
+    }
+    for (k, r) in f.robots.iter().enumerate() {
+        if r.marker.is_none() && r.id < MARKER_IDS && !explicit_obstacles.contains(&r.id) {
+            take(format!("robots[{k}].id"), r.id)?;
+            robots[k].marker = Some(r.id);
+        }
+    }
+    let used: BTreeSet<u32> = robots
+        .iter()
+        .filter_map(|r| r.marker)
+        .chain(obstacles.iter().filter_map(|o| o.marker))
+        .collect();
+    let mut free = (0..MARKER_IDS).rev().filter(|m| !used.contains(m));
+    for (k, o) in f.obstacles.iter().enumerate() {
+        if o.marker.is_none() {
+            if let Some(m) = free.next() {
+                obstacles[k].marker = Some(m);
+            }
+        }
+    }
+    Ok(())
 }
 
 fn known_ids(index_of: &BTreeMap<u32, usize>) -> String {

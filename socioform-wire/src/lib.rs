@@ -5,13 +5,18 @@
 //!
 //! - [`keys`]: key expressions under a namespace.
 //! - [`msg`]: the message types, one per key group, each with `schema` and `stamp`.
+//! - [`camera`]: the camera frame of `<ns>/sim/camera`: a small binary-framed JSON
+//!   header and the image bytes, [`encode_frame`] and [`decode_frame`] (typed
+//!   [`FrameError`]).
 //! - [`codec`]: [`encode`] and [`decode`], which rejects what is malformed, of
 //!   another schema version, or not finite, with a typed [`WireError`].
 
+pub mod camera;
 pub mod codec;
 pub mod keys;
 pub mod msg;
 
+pub use camera::{decode_frame, encode_frame, Frame, FrameError, FrameHeader};
 pub use codec::{decode, encode, WireError, MAX_JSON_BYTES};
 pub use keys::Keys;
 pub use msg::*;

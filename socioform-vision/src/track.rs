@@ -1,0 +1,189 @@
+//! A constant-velocity tracking filter per marker: a Kalman filter on each floor
+//! axis (position and velocity, white-noise acceleration), the heading taken as
+//! measured (a marker's corners give it to a fraction of a degree; smoothing it
+//! would only lag a turning robot), and a quality figure.
+
+use socioform_core::geometry::wrap_angle;
+use socioform_core::Vec2;
+
+/// The filter's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackParams {
+    /// Standard deviation of the acceleration (m/s²): how quickly a robot may
+    /// change its velocity. Default 1 (a NAO starts and stops within a step).
+    pub accel_sigma: f64,
+    /// Standard deviation of a measured position (m). Default 0.003.
+    pub measure_sigma: f64,
+    /// A marker unseen for longer than this (s) starts a new track. Default 1.
+    pub max_gap: f64,
+    /// A measurement farther than this from the prediction (m) starts a new track.
+    /// Default 0.5.
+    pub max_jump: f64,
+}
+
+impl Default for TrackParams {
+    fn default() -> Self {
+        TrackParams {
+            accel_sigma: 1.0,
+            measure_sigma: 0.003,
+            max_gap: 1.0,
+            max_jump: 0.5,
+        }
+    }
+}
+
+/// What the filter says of a marker after a measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    pub position: Vec2,
+    pub velocity: Vec2,
+    pub heading: f64,
+    /// 0 (useless) to 1: the detection's quality, lowered while the track is young.
+    pub quality: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    p: f64,
+    v: f64,
+    c: [[f64; 2]; 2],
+}
+
+impl Axis {
+    fn new(p: f64, sigma: f64) -> Axis {
+        Axis {
+            p,
+            v: 0.0,
+            c: [[sigma * sigma, 0.0], [0.0, 0.25]],
+        }
+    }
+
+    fn predict(&mut self, dt: f64, q: f64) {
+        self.p += self.v * dt;
+        let [[a, b], [_, d]] = self.c;
+        let (dt2, dt3, dt4) = (dt * dt, dt * dt * dt, dt * dt * dt * dt);
+        let a2 = a + 2.0 * b * dt + d * dt2 + q * dt4 / 4.0;
+        let b2 = b + d * dt + q * dt3 / 2.0;
+        let d2 = d + q * dt2;
+        self.c = [[a2, b2], [b2, d2]];
+    }
+
+    fn update(&mut self, z: f64, r: f64) {
+        let [[a, b], [_, d]] = self.c;
+        let s = a + r;
+        let (k0, k1) = (a / s, b / s);
+        let y = z - self.p;
+        self.p += k0 * y;
+        self.v += k1 * y;
+        self.c = [
+            [(1.0 - k0) * a, (1.0 - k0) * b],
+            [(1.0 - k0) * b, d - k1 * b],
+        ];
+    }
+}
+
+/// One marker's track.
+#[derive(Debug, Clone, Copy)]
+pub struct Track {
+    t: f64,
+    x: Axis,
+    y: Axis,
+    heading: f64,
+    updates: u32,
+}
+
+impl Track {
+    pub fn new(t: f64, position: Vec2, heading: f64, p: &TrackParams) -> Track {
+        Track {
+            t,
+            x: Axis::new(position.x, p.measure_sigma),
+            y: Axis::new(position.y, p.measure_sigma),
+            heading,
+            updates: 1,
+        }
+    }
+
+    /// The time of the last measurement.
+    pub fn last_seen(&self) -> f64 {
+        self.t
+    }
+
+    /// Takes a measurement at time `t` and returns the estimate. A measurement
+    /// older than the track's is ignored (the estimate stays); after a long gap or
+    /// a jump the track starts again.
+    pub fn update(
+        &mut self,
+        t: f64,
+        position: Vec2,
+        heading: f64,
+        quality: f64,
+        p: &TrackParams,
+    ) -> Estimate {
+        let dt = t - self.t;
+        if dt > 0.0 {
+            let q = p.accel_sigma * p.accel_sigma;
+            let (mut x, mut y) = (self.x, self.y);
+            x.predict(dt, q);
+            y.predict(dt, q);
+            let jump = (Vec2::new(x.p, y.p) - position).norm();
+            if dt > p.max_gap || jump > p.max_jump {
+                *self = Track::new(t, position, heading, p);
+            } else {
+                let r = p.measure_sigma * p.measure_sigma;
+                x.update(position.x, r);
+                y.update(position.y, r);
+                self.x = x;
+                self.y = y;
+                self.t = t;
+                self.heading = wrap_angle(heading);
+                self.updates = self.updates.saturating_add(1);
+            }
+        } else if dt == 0.0 && self.updates == 1 {
+            *self = Track::new(t, position, heading, p);
+        }
+        let young = (f64::from(self.updates) / 3.0).min(1.0);
+        Estimate {
+            position: Vec2::new(self.x.p, self.y.p),
+            velocity: Vec2::new(self.x.v, self.y.v),
+            heading: self.heading,
+            quality: (quality * young).clamp(0.0, 1.0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_steady_walk_is_followed_without_lag_and_its_velocity_found() {
+        let p = TrackParams::default();
+        let v = Vec2::new(0.16, -0.05);
+        let mut tr = Track::new(0.0, Vec2::zeros(), 0.3, &p);
+        let mut e = None;
+        for k in 1..=50 {
+            let t = k as f64 * 0.1;
+            e = Some(tr.update(t, v * t, 0.3, 1.0, &p));
+        }
+        let e = e.expect("estimates");
+        assert!((e.position - v * 5.0).norm() < 1e-6, "{:?}", e.position);
+        assert!((e.velocity - v).norm() < 1e-3, "{:?}", e.velocity);
+        assert_eq!(e.quality, 1.0);
+    }
+
+    #[test]
+    fn a_jump_or_a_gap_starts_a_new_track() {
+        let p = TrackParams::default();
+        let mut tr = Track::new(0.0, Vec2::zeros(), 0.0, &p);
+        tr.update(0.1, Vec2::new(0.01, 0.0), 0.0, 1.0, &p);
+        let e = tr.update(0.2, Vec2::new(3.0, 0.0), 0.0, 1.0, &p);
+        assert_eq!(e.position, Vec2::new(3.0, 0.0));
+        assert_eq!(e.velocity, Vec2::zeros());
+        assert!(e.quality < 1.0);
+        let e = tr.update(5.0, Vec2::new(3.0, 1.0), 0.0, 1.0, &p);
+        assert_eq!(e.position, Vec2::new(3.0, 1.0));
+        // An old measurement changes nothing.
+        let e2 = tr.update(4.0, Vec2::new(0.0, 0.0), 0.0, 1.0, &p);
+        assert_eq!(e2.position, e.position);
+    }
+}

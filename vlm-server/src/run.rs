@@ -1,0 +1,201 @@
+//! The networked process: a source fills the latest-frame slot, one task takes the
+//! newest frame, runs the [`Pipeline`], publishes the poses, writes debug frames,
+//! logs a status line every `status_every` and a summary when it stops.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use socioform_net::{Bus, FollowedClock};
+use socioform_wire::camera::{decode_frame, Frame};
+use socioform_wire::{Clock, Keys};
+use tokio::sync::watch;
+
+use crate::source::{self, Source};
+use crate::{debug, Pipeline};
+
+/// Options of a run.
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub source: Source,
+    /// Frames per second of an `images:` source.
+    pub fps: f64,
+    pub debug_out: Option<PathBuf>,
+    /// Write every n-th frame to `debug_out`.
+    pub debug_every: u64,
+    pub status_every: Duration,
+}
+
+/// What the run did, printed as one JSON line when it stops.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    /// frames, poses, `dropped/<cause>` of detections, `superseded` frames.
+    pub counts: BTreeMap<String, u64>,
+    /// Messages and frames that did not decode, by kind and cause.
+    pub bad_input: BTreeMap<String, u64>,
+}
+
+/// Runs until the source ends or `shutdown` resolves.
+pub async fn run(
+    bus: Bus,
+    keys: Keys,
+    mut pipeline: Pipeline,
+    opts: Options,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<Summary> {
+    let _token = bus.alive(&keys.alive("vlm-server", "0")).await?;
+    let (slot, mut latest) = watch::channel::<Option<Arc<Frame>>>(None);
+    let clock = FollowedClock::default();
+    let _clock_sub = {
+        let c = clock.clone();
+        bus.subscribe::<Clock, _>(&keys.sim_clock(), move |_, m| {
+            c.tick(m.stamp, m.time_scale, m.running)
+        })
+        .await?
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut _frames_sub = None;
+    let mut reader = None;
+    match &opts.source {
+        Source::Zenoh => {
+            let drops = bus.drops.clone();
+            let slot = slot.clone();
+            let key = keys.sim_camera();
+            _frames_sub = Some(
+                bus.session
+                    .declare_subscriber(&key)
+                    .callback(move |sample| {
+                        if sample.kind() != zenoh::sample::SampleKind::Put {
+                            return;
+                        }
+                        match decode_frame(&sample.payload().to_bytes()) {
+                            Ok(f) => {
+                                slot.send_replace(Some(Arc::new(f)));
+                            }
+                            Err(e) => drops.drop_one("frame", e.cause(), &e.to_string()),
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow::anyhow!("subscribe {key}: {e}"))?,
+            );
+            tracing::info!("waiting for frames on {key}");
+        }
+        other => {
+            let (other, slot, stop, clock, fps) = (
+                other.clone(),
+                slot.clone(),
+                stop.clone(),
+                clock.clone(),
+                opts.fps,
+            );
+            reader = Some(std::thread::spawn(move || {
+                let now = move || clock.now();
+                let r = match &other {
+                    Source::Images(dir) => source::images(dir, fps, slot, now, stop),
+                    _ => source::capture(&other, slot, now, stop),
+                };
+                if let Err(e) = &r {
+                    tracing::error!("source: {e:#}");
+                }
+                r
+            }));
+        }
+    }
+    drop(slot);
+    if let Some(d) = &opts.debug_out {
+        std::fs::create_dir_all(d)?;
+    }
+
+    let mut status = tokio::time::interval(opts.status_every);
+    status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    status.tick().await;
+    let mut last_seq: Option<u64> = None;
+    let mut superseded = 0u64;
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = status.tick() => {
+                tracing::info!(counts = ?pipeline.counts, superseded, bad_input = ?bus.drops.snapshot(), "status");
+                continue;
+            }
+            changed = latest.changed() => {
+                if changed.is_err() {
+                    // The source ended and its last frame has been processed.
+                    break;
+                }
+            }
+        }
+        let Some(frame) = latest.borrow_and_update().clone() else {
+            continue;
+        };
+        let h = &frame.header;
+        if let Some(prev) = last_seq {
+            if h.seq > prev + 1 {
+                superseded += h.seq - prev - 1;
+            }
+        }
+        last_seq = Some(h.seq);
+        let pixels = if h.step == h.width {
+            std::borrow::Cow::Borrowed(&frame.data[..])
+        } else {
+            std::borrow::Cow::Owned(
+                frame
+                    .data
+                    .chunks(h.step as usize)
+                    .flat_map(|row| &row[..h.width as usize])
+                    .copied()
+                    .collect::<Vec<u8>>(),
+            )
+        };
+        let result =
+            tokio::task::block_in_place(|| pipeline.process(h.stamp, &pixels, h.width, h.height));
+        let (poses, outcome) = match result {
+            Ok(r) => r,
+            Err(e) => {
+                bus.drops.drop_one("frame", "opencv", &e.to_string());
+                continue;
+            }
+        };
+        for d in &outcome.dropped {
+            tracing::debug!(
+                marker = d.marker,
+                cause = d.cause,
+                seq = h.seq,
+                "dropped a marker"
+            );
+        }
+        for p in &poses.robots {
+            bus.put(&keys.robot_pose(p.id), p).await?;
+        }
+        for p in &poses.obstacles {
+            bus.put(&keys.obstacle_pose(p.id), p).await?;
+        }
+        if let Some(dir) = &opts.debug_out {
+            if h.seq % opts.debug_every.max(1) == 0 {
+                let layout = pipeline.layout.clone();
+                if let Err(e) = tokio::task::block_in_place(|| {
+                    debug::write(
+                        dir, h.seq, h.stamp, &pixels, h.width, h.height, &layout, &outcome,
+                    )
+                }) {
+                    tracing::warn!("debug frame {}: {e:#}", h.seq);
+                }
+            }
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    if let Some(r) = reader {
+        let _ = tokio::task::spawn_blocking(move || r.join()).await;
+    }
+    let mut counts = pipeline.counts.clone();
+    counts.insert("superseded".into(), superseded);
+    let summary = Summary {
+        counts,
+        bad_input: bus.drops.snapshot(),
+    };
+    tracing::info!(counts = ?summary.counts, bad_input = ?summary.bad_input, "vlm-server stopping");
+    Ok(summary)
+}

@@ -1,0 +1,215 @@
+//! Where frames come from. Every source writes each frame into one latest-frame slot
+//! (a `tokio::sync::watch` channel): a frame that arrives while the pipeline is busy
+//! replaces the one waiting, so the server always works on the newest frame and
+//! never builds a queue. Frames skipped that way are counted (`superseded`).
+//!
+//! - `zenoh`: the sim camera on `<ns>/sim/camera` (stamped by sim-world's clock);
+//!   frames that do not decode are dropped and counted by cause.
+//! - `v4l2:/dev/videoN`: a webcam through OpenCV's VideoCapture (V4L2 back end).
+//! - `file:PATH`: a video file, read at its own frame rate.
+//! - `images:DIR`: the images of a directory in name order, at `--fps`.
+//!
+//! Camera, video and image frames are stamped with the followed clock when they are
+//! read (wall time on a real lab).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context};
+use opencv::core::Mat;
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc, videoio};
+use socioform_wire::Frame;
+use tokio::sync::watch;
+
+/// The slot's sending side.
+pub type Slot = watch::Sender<Option<Arc<Frame>>>;
+
+/// A source named on the command line.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    Zenoh,
+    V4l2(PathBuf),
+    File(PathBuf),
+    Images(PathBuf),
+}
+
+impl std::str::FromStr for Source {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Source, String> {
+        let path = |p: &str, what: &str| {
+            if p.is_empty() {
+                Err(format!("`{s}`: give the {what} after the colon"))
+            } else {
+                Ok(PathBuf::from(p))
+            }
+        };
+        match s.split_once(':') {
+            None if s == "zenoh" => Ok(Source::Zenoh),
+            Some(("v4l2", p)) => path(p, "device, e.g. v4l2:/dev/video0").map(Source::V4l2),
+            Some(("file", p)) => path(p, "video file").map(Source::File),
+            Some(("images", p)) => path(p, "directory").map(Source::Images),
+            _ => Err(format!(
+                "`{s}`: expected zenoh, v4l2:/dev/videoN, file:PATH or images:DIR"
+            )),
+        }
+    }
+}
+
+/// A mono8 copy of an OpenCV image (grey or BGR).
+pub fn to_mono8(img: &Mat) -> anyhow::Result<(u32, u32, Vec<u8>)> {
+    let grey = if img.channels() == 1 {
+        img.clone()
+    } else {
+        let mut g = Mat::default();
+        let code = if img.channels() == 4 {
+            imgproc::COLOR_BGRA2GRAY
+        } else {
+            imgproc::COLOR_BGR2GRAY
+        };
+        imgproc::cvt_color_def(img, &mut g, code)?;
+        g
+    };
+    let grey = if grey.is_continuous() {
+        grey
+    } else {
+        grey.try_clone()?
+    };
+    let data = grey.data_bytes()?.to_vec();
+    Ok((grey.cols() as u32, grey.rows() as u32, data))
+}
+
+/// Reads a camera or a video file on this thread until it ends or `stop` is set;
+/// `now` stamps each frame.
+pub fn capture(
+    source: &Source,
+    slot: Slot,
+    now: impl Fn() -> f64,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> anyhow::Result<()> {
+    let (mut cap, pace) = match source {
+        Source::V4l2(dev) => {
+            let cap =
+                videoio::VideoCapture::from_file(&dev.display().to_string(), videoio::CAP_V4L2)
+                    .with_context(|| format!("open {}", dev.display()))?;
+            (cap, None)
+        }
+        Source::File(path) => {
+            let cap =
+                videoio::VideoCapture::from_file(&path.display().to_string(), videoio::CAP_ANY)
+                    .with_context(|| format!("open {}", path.display()))?;
+            let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
+            let fps = if fps.is_finite() && fps > 0.0 {
+                fps
+            } else {
+                10.0
+            };
+            (cap, Some(Duration::from_secs_f64(1.0 / fps)))
+        }
+        _ => bail!("not a capture source"),
+    };
+    if !cap.is_opened()? {
+        bail!("cannot open {source:?}");
+    }
+    let mut seq = 0u64;
+    let mut img = Mat::default();
+    let started = Instant::now();
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if !cap.read(&mut img)? || img.empty() {
+            tracing::info!(frames = seq, "the source ended");
+            break;
+        }
+        let (w, h, data) = to_mono8(&img)?;
+        slot.send_replace(Some(Arc::new(Frame::mono8(
+            now(),
+            seq,
+            "camera",
+            w,
+            h,
+            data,
+        ))));
+        seq += 1;
+        if let Some(p) = pace {
+            let due = started + p * seq as u32;
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads the images of `dir` in name order at `fps` on this thread.
+pub fn images(
+    dir: &std::path::Path,
+    fps: f64,
+    slot: Slot,
+    now: impl Fn() -> f64,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> anyhow::Result<()> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("read {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                ["png", "jpg", "jpeg", "bmp", "pgm", "tif", "tiff"]
+                    .contains(&e.to_ascii_lowercase().as_str())
+            })
+        })
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("no images (png, jpg, bmp, pgm, tif) in {}", dir.display());
+    }
+    let pace = Duration::from_secs_f64(1.0 / fps.clamp(0.1, 1000.0));
+    let started = Instant::now();
+    for (seq, f) in files.iter().enumerate() {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
+        let img = imgcodecs::imread(&f.display().to_string(), imgcodecs::IMREAD_GRAYSCALE)
+            .map_err(|e| anyhow!("{}: {e}", f.display()))?;
+        if img.empty() {
+            tracing::warn!("{}: not an image; skipped", f.display());
+            continue;
+        }
+        let (w, h, data) = to_mono8(&img)?;
+        slot.send_replace(Some(Arc::new(Frame::mono8(
+            now(),
+            seq as u64,
+            "images",
+            w,
+            h,
+            data,
+        ))));
+        let due = started + pace * (seq as u32 + 1);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    }
+    tracing::info!(images = files.len(), "every image was read");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sources_parse() {
+        assert_eq!("zenoh".parse::<Source>(), Ok(Source::Zenoh));
+        assert_eq!(
+            "v4l2:/dev/video0".parse::<Source>(),
+            Ok(Source::V4l2("/dev/video0".into()))
+        );
+        assert_eq!(
+            "file:a.mp4".parse::<Source>(),
+            Ok(Source::File("a.mp4".into()))
+        );
+        assert_eq!("images:d".parse::<Source>(), Ok(Source::Images("d".into())));
+        for bad in ["", "usb", "file:", "rtsp:x"] {
+            assert!(bad.parse::<Source>().is_err(), "{bad}");
+        }
+    }
+}
