@@ -10,6 +10,8 @@
 //! - [`run`]: a scenario run to its end, with `trajectories.csv`, `report.json`, `trajectories.png`.
 //! - [`plot`]: the plots.
 //! - [`bench`]: the hall benchmark (`sim-world bench`).
+//! - [`vision`]: the overhead camera of a live run (`--localization vision`) and the
+//!   score of vlm-server's poses against the truth.
 
 pub mod bench;
 pub mod grid;
@@ -18,4 +20,5 @@ pub mod live;
 pub mod metrics;
 pub mod plot;
 pub mod run;
+pub mod vision;
 pub mod world;

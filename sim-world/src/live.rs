@@ -120,6 +120,11 @@ pub async fn run_live(
     let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
     let mut samples: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); ids.len()];
     let mut rng = SplitMix::new(opts.seed);
+    let mut vision = if opts.localization == "vision" {
+        Some(crate::vision::LiveVision::start(&bus, &keys, &world, opts.seed).await?)
+    } else {
+        None
+    };
     let dt = world.scenario.dt;
     let pace = Duration::from_secs_f64(dt / opts.time_scale);
     let steps = (world.scenario.duration / dt).ceil() as u64;
@@ -133,7 +138,7 @@ pub async fn run_live(
     tracing::info!(robots = ids.len(), "waiting for the lab to gather");
     let mut interrupted = false;
     loop {
-        publish_instant(&bus, &keys, &world, &opts, &mut rng, false).await?;
+        publish_instant(&bus, &keys, &world, &opts, &mut rng, false, vision.as_mut()).await?;
         let ready = inbox
             .lock()
             .map(|g| {
@@ -179,7 +184,7 @@ pub async fn run_live(
         let deadline = started + pace;
         let t = world.t;
         now_bits.store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
-        publish_instant(&bus, &keys, &world, &opts, &mut rng, true).await?;
+        publish_instant(&bus, &keys, &world, &opts, &mut rng, true, vision.as_mut()).await?;
         // Wait for the answers to this instant, within the step's wall time.
         loop {
             let all = inbox
@@ -257,7 +262,8 @@ pub async fn run_live(
         .await;
     csv.sample(&world)?;
     csv.finish()?;
-    let report = recorder.report(&world, "live", &opts.localization);
+    let mut report = recorder.report(&world, "live", &opts.localization);
+    report.vision = vision.as_ref().map(|v| v.score());
     write_json_atomic(&opts.out.join("report.json"), &report)?;
     if opts.plot {
         let p = trajectory_plot(&world, &samples);
@@ -283,6 +289,7 @@ async fn publish_instant(
     opts: &LiveOptions,
     rng: &mut SplitMix,
     running: bool,
+    vision: Option<&mut crate::vision::LiveVision>,
 ) -> anyhow::Result<()> {
     let t = world.t;
     bus.put(
@@ -307,6 +314,9 @@ async fn publish_instant(
             vy: r.velocity.y,
         };
         bus.put(&keys.sim_truth(r.id), &truth).await?;
+    }
+    if let Some(v) = vision {
+        v.publish(bus, world, running).await?;
     }
     if opts.localization == "truth" {
         for r in &world.robots {

@@ -92,6 +92,9 @@ pub struct Report {
     pub groups: Vec<GroupReport>,
     /// The parameters the run used (the preset with the scenario's overrides).
     pub params: Params,
+    /// With vision localization: vlm-server's error against the ground truth.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vision: Option<crate::vision::VisionScore>,
 }
 
 /// Collects the metrics of one run.
@@ -379,6 +382,7 @@ impl Recorder {
             robots,
             groups,
             params: s.params.clone(),
+            vision: None,
         }
     }
 }

@@ -223,6 +223,12 @@ pub fn summary(r: &Report) -> String {
         "  goals reached: {}/{}\n",
         r.reached, r.robots_count
     ));
+    if let Some(v) = &r.vision {
+        s.push_str(&format!(
+            "  vision: position RMS {:.4} m (max {:.4}), heading RMS {:.2}° (max {:.2}), detection rate {:.3} over {}/{} frames answered, false positives {}\n",
+            v.position_rms_m, v.position_max_m, v.heading_rms_deg, v.heading_max_deg, v.detection_rate, v.frames_answered, v.frames, v.false_positives
+        ));
+    }
     for g in r.groups.iter().filter(|g| g.members.len() > 1) {
         s.push_str(&format!(
             "  formation {}: final RMS {:.3} m, largest {:.3} m\n",

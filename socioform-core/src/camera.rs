@@ -271,6 +271,8 @@ mod tests {
         assert!((back.centre - cam.centre).norm() < 1e-12);
     }
 
+    // The distortions below are the range a 90° camera's image stays monotonic in
+    // (stronger ones fold the corners over; the scenario check refuses them).
     proptest! {
         #[test]
         fn distortion_round_trips(
@@ -287,7 +289,7 @@ mod tests {
         fn project_then_unproject_is_the_identity_on_any_plane(
             px in -1.0f64..8.0, py in -1.0f64..2.6, h in 0.0f64..1.0,
             ox in 2.0f64..5.0, oy in 0.0f64..1.5, height in 3.0f64..8.0,
-            yaw in -3.2f64..3.2, k1 in -0.2f64..0.05, k2 in -0.01f64..0.02,
+            yaw in -3.2f64..3.2, k1 in -0.08f64..0.05, k2 in -0.005f64..0.01,
         ) {
             let cam = Camera::overhead(1280, 720, intrinsics(k1, k2), Vec2::new(ox, oy), height, yaw);
             let p = Vec2::new(px, py);
@@ -301,7 +303,7 @@ mod tests {
         #[test]
         fn unproject_then_project_is_the_identity_on_pixels(
             u in 0.0f64..1280.0, v in 0.0f64..720.0, h in 0.0f64..1.0,
-            k1 in -0.2f64..0.05, yaw in -3.2f64..3.2,
+            k1 in -0.08f64..0.05, yaw in -3.2f64..3.2,
         ) {
             let cam = Camera::overhead(1280, 720, intrinsics(k1, 0.0), Vec2::new(3.5, 0.8), 5.0, yaw);
             let p = cam.unproject_to_plane(u, v, h).expect("meets the plane");

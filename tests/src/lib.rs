@@ -91,7 +91,7 @@ pub fn target_dir() -> PathBuf {
 }
 
 /// The path of one of the workspace's binaries (`sim-world`, `agent`,
-/// `virtual-center`, `lab`), built once per test process: cargo builds
+/// `virtual-center`, `lab`, `vlm-server`), built once per test process: cargo builds
 /// `CARGO_BIN_EXE_*` only for the package under test.
 pub fn binary(name: &str) -> PathBuf {
     static BUILT: std::sync::OnceLock<()> = std::sync::OnceLock::new();
@@ -111,6 +111,8 @@ pub fn binary(name: &str) -> PathBuf {
                 "virtual-center",
                 "-p",
                 "lab",
+                "-p",
+                "vlm-server",
             ])
             .output()
             .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.display()));

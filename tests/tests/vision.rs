@@ -1,0 +1,371 @@
+//! Vision in the loop: vlm-server as a real process over Zenoh, fed rendered and
+//! broken frames; and the whole lab localized by vision.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::Read;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use socioform_core::Vec2;
+use socioform_tests::{assert_paper_acceptance, binary, free_port, scenario, scratch, workspace};
+use socioform_vision::render::{Kind, Renderer, Thing};
+use socioform_wire::camera::{encode_frame, Frame, FRAME_ENCODING};
+use socioform_wire::{decode, ObstaclePose, RobotPose};
+
+fn robot(marker: u32, x: f64, y: f64, heading: f64) -> Thing {
+    Thing {
+        marker: Some(marker),
+        position: Vec2::new(x, y),
+        heading,
+        velocity: Vec2::zeros(),
+        kind: Kind::Robot { body_radius: 0.2 },
+    }
+}
+
+/// vlm-server, fed frames with markers missing, cut by the image's border,
+/// duplicated, replaced by noise, and payloads that are not frames: it keeps
+/// running, publishes poses only for markers that were wholly in the frame, and
+/// counts and logs what it dropped.
+#[tokio::test(flavor = "multi_thread")]
+async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
+    let s = scenario("paper-fig10");
+    let spec = s.camera;
+    let cam = spec.camera;
+    let (w, h) = (cam.width, cam.height);
+    let port = free_port();
+    let ns = format!("test-vision-{}", std::process::id());
+    let out = scratch("vlm-bad-frames");
+
+    // This test's session listens; vlm-server connects to it.
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+        c.insert_json5(k, v).unwrap_or_else(|e| panic!("{k}: {e}"))
+    };
+    set(&mut c, "mode", "\"peer\"");
+    set(
+        &mut c,
+        "listen/endpoints",
+        &format!("[\"tcp/127.0.0.1:{port}\"]"),
+    );
+    set(&mut c, "scouting/multicast/enabled", "false");
+    let session = zenoh::open(c).await.expect("open session");
+
+    let poses: Arc<Mutex<Vec<(u32, f64, bool)>>> = Arc::default();
+    let p2 = poses.clone();
+    let _sub = session
+        .declare_subscriber(format!("{ns}/vlm/**"))
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            let key = sample.key_expr().as_str().to_string();
+            if key.contains("/vlm/robot/") {
+                let p: RobotPose = decode(&bytes).expect("a robot pose that decodes");
+                assert!(p.quality >= 0.0 && p.quality <= 1.0 && p.x.is_finite());
+                p2.lock().expect("lock").push((p.id, p.stamp, true));
+            } else {
+                let p: ObstaclePose = decode(&bytes).expect("an obstacle pose that decodes");
+                p2.lock().expect("lock").push((p.id, p.stamp, false));
+            }
+        })
+        .await
+        .expect("subscribe");
+    let alive = Arc::new(Mutex::new(false));
+    let a2 = alive.clone();
+    let _token = session
+        .liveliness()
+        .declare_subscriber(format!("{ns}/alive/vlm-server/0"))
+        .history(true)
+        .callback(move |s| {
+            *a2.lock().expect("lock") = s.kind() == zenoh::sample::SampleKind::Put;
+        })
+        .await
+        .expect("liveliness");
+
+    let mut child = std::process::Command::new(binary("vlm-server"))
+        .arg("--scenario")
+        .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
+        .args(["--source", "zenoh", "--status-every", "1", "--debug-out"])
+        .arg(out.join("debug"))
+        .args([
+            "--connect",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--listen",
+            "tcp/127.0.0.1:0",
+            "--no-multicast-scouting",
+            "--namespace",
+            &ns,
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(
+            std::fs::File::create(out.join("vlm-server.log"))
+                .map(std::process::Stdio::from)
+                .expect("log"),
+        )
+        .spawn()
+        .expect("start vlm-server");
+    let wait_for = |what: &str, limit: Duration, f: &dyn Fn() -> bool| {
+        let start = Instant::now();
+        while !f() {
+            assert!(
+                start.elapsed() < limit,
+                "{what} not within {limit:?}; see {}",
+                out.display()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    wait_for("vlm-server's token", Duration::from_secs(60), &|| {
+        *alive.lock().expect("lock")
+    });
+
+    let key = format!("{ns}/sim/camera");
+    let send = |bytes: Vec<u8>| {
+        let session = session.clone();
+        let key = key.clone();
+        async move {
+            session
+                .put(&key, bytes)
+                .encoding(zenoh::bytes::Encoding::from(FRAME_ENCODING))
+                .await
+                .expect("put frame");
+        }
+    };
+    let mut renderer = Renderer::new(spec, 7).expect("renderer");
+    let mut seq = 0u64;
+    let mut frame = |stamp: f64, pixels: Vec<u8>| {
+        seq += 1;
+        encode_frame(&Frame::mono8(stamp, seq, "test", w, h, pixels))
+    };
+    // On the left edge of the image at head height: a marker centred there is cut.
+    let edge = cam
+        .unproject_to_plane(0.0, f64::from(h) / 2.0, spec.marker_height)
+        .expect("edge");
+    let obstacle = Thing {
+        marker: Some(49),
+        position: Vec2::new(2.0, 0.6),
+        heading: 0.0,
+        velocity: Vec2::zeros(),
+        kind: Kind::Obstacle { radius: 0.15 },
+    };
+    // (stamp, things, the robot ids that must be published, the ids that may be).
+    let cases: Vec<(f64, Vec<Thing>, Vec<u32>, Vec<u32>)> = vec![
+        // R3 and R4 missing.
+        (
+            1.0,
+            vec![robot(1, 1.0, 1.0, 0.2), robot(2, 2.5, 0.2, -1.0)],
+            vec![1, 2],
+            vec![1, 2],
+        ),
+        // R3 cut by the border.
+        (
+            2.0,
+            vec![
+                robot(1, 1.1, 1.0, 0.2),
+                robot(3, edge.x, edge.y, 0.0),
+                obstacle,
+            ],
+            vec![1],
+            vec![1],
+        ),
+        // R2 twice.
+        (
+            3.0,
+            vec![
+                robot(2, 3.0, 1.0, 0.0),
+                robot(2, 5.0, 0.3, 1.0),
+                robot(4, 6.0, 1.2, 3.0),
+            ],
+            vec![4],
+            vec![4],
+        ),
+    ];
+    let robot_poses_at = |stamp: f64| -> BTreeSet<u32> {
+        poses
+            .lock()
+            .expect("lock")
+            .iter()
+            .filter(|p| p.2 && (p.1 - stamp).abs() < 1e-9)
+            .map(|p| p.0)
+            .collect()
+    };
+    let mut allowed: BTreeMap<i64, Vec<u32>> = BTreeMap::new();
+    for (stamp, things, must, may) in &cases {
+        let px = renderer.render(things);
+        send(frame(*stamp, px)).await;
+        allowed.insert((stamp * 1e3) as i64, may.clone());
+        wait_for(
+            &format!("the poses of frame t = {stamp}"),
+            Duration::from_secs(30),
+            &|| must.iter().all(|id| robot_poses_at(*stamp).contains(id)),
+        );
+    }
+    // Markers replaced by noise: random pixels where R2, R3, R4 would be.
+    let mut rng = 0x1234_5678u64;
+    let mut next = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    let mut px = renderer.render(&[robot(1, 1.2, 1.0, 0.2)]);
+    for &(x, y) in &[(2.5, 0.5), (4.0, 1.0), (6.0, 0.5)] {
+        let (u, v) = cam
+            .project_at(Vec2::new(x, y), spec.marker_height)
+            .expect("in view");
+        for dy in -20i64..20 {
+            for dx in -20i64..20 {
+                let (xx, yy) = (u as i64 + dx, v as i64 + dy);
+                px[(yy * i64::from(w) + xx) as usize] = (next() & 0xFF) as u8;
+            }
+        }
+    }
+    send(frame(4.0, px)).await;
+    allowed.insert(4000, vec![1]);
+    wait_for(
+        "the pose of the noisy frame",
+        Duration::from_secs(30),
+        &|| robot_poses_at(4.0).contains(&1),
+    );
+    // A whole frame of noise.
+    let noise: Vec<u8> = (0..w * h).map(|_| (next() & 0xFF) as u8).collect();
+    send(frame(4.5, noise)).await;
+    allowed.insert(4500, vec![]);
+
+    // Payloads that are not frames.
+    let good = frame(5.0, renderer.render(&[robot(1, 1.3, 1.0, 0.2)]));
+    let mut bad_magic = good.clone();
+    bad_magic[0] = b'X';
+    let mut bad_header = good.clone();
+    bad_header[9] = b'#';
+    let mut huge_header = good.clone();
+    huge_header[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+    let mut wrong_size = frame(5.0, vec![0u8; 100]);
+    wrong_size.truncate(wrong_size.len() - 1);
+    for bytes in [
+        vec![],
+        b"SFC".to_vec(),
+        bad_magic,
+        bad_header,
+        huge_header,
+        good[..good.len() / 2].to_vec(),
+        wrong_size,
+        br#"{"schema":1,"stamp":5.0,"id":1,"x":0,"y":0}"#.to_vec(),
+    ] {
+        send(bytes).await;
+    }
+    // Still alive: a good frame after them gets its pose.
+    send(good).await;
+    allowed.insert(5000, vec![1]);
+    wait_for(
+        "the pose after the bad payloads",
+        Duration::from_secs(30),
+        &|| robot_poses_at(5.0).contains(&1),
+    );
+    assert!(
+        child.try_wait().expect("try_wait").is_none(),
+        "vlm-server died"
+    );
+
+    for (id, stamp, is_robot) in poses.lock().expect("lock").iter() {
+        let may = allowed
+            .get(&((stamp * 1e3).round() as i64))
+            .unwrap_or_else(|| panic!("a pose stamped {stamp}, at no frame"));
+        if *is_robot {
+            assert!(
+                may.contains(id),
+                "robot {id} published at t = {stamp}; only {may:?} were in view"
+            );
+        } else {
+            assert!(
+                (*stamp - 2.0).abs() < 1e-9 && *id == 1,
+                "obstacle {id} at t = {stamp}"
+            );
+        }
+    }
+
+    let stopped = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(stopped.success());
+    let status = child.wait().expect("wait");
+    assert!(status.success(), "vlm-server exited with {status}");
+    let mut summary = String::new();
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_to_string(&mut summary)
+        .expect("read stdout");
+    let summary: serde_json::Value = serde_json::from_str(summary.trim()).expect("summary JSON");
+    println!("{summary}");
+    let bad = &summary["bad_input"];
+    for cause in [
+        "too-short",
+        "bad-magic",
+        "malformed-header",
+        "header-too-large",
+        "length",
+    ] {
+        assert!(
+            bad[format!("frame/{cause}")].as_u64().unwrap_or(0) >= 1,
+            "no frame/{cause} in {summary}"
+        );
+    }
+    let counts = &summary["counts"];
+    assert!(
+        counts["dropped/duplicate"].as_u64().unwrap_or(0) >= 2,
+        "{summary}"
+    );
+    assert!(counts["frames"].as_u64().unwrap_or(0) >= 5, "{summary}");
+    let log = std::fs::read_to_string(out.join("vlm-server.log")).expect("log");
+    assert!(
+        log.contains("dropped frame/bad-magic"),
+        "the log does not say what was dropped"
+    );
+    let debug = std::fs::read_dir(out.join("debug"))
+        .expect("debug frames")
+        .count();
+    assert!(debug >= 5, "{debug} debug frames");
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+}
+
+/// `lab up --localization vision`: the paper's run with poses from pixels meets the
+/// paper acceptance, and its report scores vision against the truth.
+#[test]
+fn lab_up_with_vision_meets_the_paper_acceptance() {
+    let out = scratch("lab-vision");
+    let status = std::process::Command::new(binary("lab"))
+        .args(["up", "--localization", "vision", "--time-scale", "2"])
+        .arg("--scenario")
+        .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
+        .arg("--out")
+        .arg(&out)
+        .stdout(
+            std::fs::File::create(out.join("lab-stdout.log"))
+                .map(std::process::Stdio::from)
+                .expect("log"),
+        )
+        .status()
+        .expect("run lab");
+    assert!(
+        status.success(),
+        "lab up failed: {status}; see {}",
+        out.display()
+    );
+    let text = std::fs::read_to_string(out.join("report.json")).expect("report");
+    let report: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert_eq!(report["mode"], "live");
+    assert_eq!(report["localization"], "vision");
+    let v = &report["vision"];
+    println!("vision: {v}");
+    let f = |k: &str| {
+        v[k].as_f64()
+            .unwrap_or_else(|| panic!("no vision.{k}: {v}"))
+    };
+    assert!(f("frames") >= 500.0, "{v}");
+    assert!(f("position_rms_m") <= 0.01, "{v}");
+    assert!(f("heading_rms_deg") <= 2.0, "{v}");
+    assert!(f("detection_rate") >= 0.99, "{v}");
+    assert_eq!(f("false_positives"), 0.0, "{v}");
+    assert_paper_acceptance(&report);
+}
