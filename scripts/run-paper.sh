@@ -9,7 +9,17 @@ if ! command -v cargo >/dev/null 2>&1; then
   echo "error: cargo not found; install the Rust toolchain (https://rustup.rs) first" >&2
   exit 1
 fi
+# OpenCV 4.6 (Debian) for vlm-server and the overhead camera: the opencv crate
+# builds its bindings with clang against the system's headers.
+if ! pkg-config --exists opencv4 2>/dev/null || ! command -v clang >/dev/null 2>&1 \
+  || ! dpkg -s libclang-dev >/dev/null 2>&1; then
+  echo "==> installing OpenCV and clang (libopencv-dev clang libclang-dev pkg-config) with apt-get"
+  sudo_=""
+  if [ "$(id -u)" -ne 0 ]; then sudo_="sudo"; fi
+  $sudo_ apt-get update
+  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y libopencv-dev clang libclang-dev pkg-config
+fi
 echo "==> building the lab (release; the first build takes several minutes)"
-cargo build --release --locked -p sim-world -p agent -p virtual-center -p lab
+cargo build --release --locked -p sim-world -p agent -p virtual-center -p lab -p vlm-server
 target="${CARGO_TARGET_DIR:-target}"
 exec "$target/release/lab" up --scenario deploy/scenarios/paper-fig10.toml --out "$out" --time-scale 4

@@ -52,6 +52,13 @@ pub fn things(world: &World) -> Vec<Thing> {
     out
 }
 
+/// A robot's truth at a frame's instant: id, x, y, θ, whether its marker is wholly
+/// in view.
+pub type FrameTruth = (u32, f64, f64, f64, bool);
+
+/// A robot in a scored frame: x, y, θ, visible, answered.
+type Entry = (f64, f64, f64, bool, bool);
+
 /// sim-world's camera.
 pub struct SimCamera {
     renderer: Renderer,
@@ -78,7 +85,7 @@ impl SimCamera {
 
     /// Renders the world's current instant: the encoded frame, and the truth of
     /// each robot (id, x, y, θ, whether its marker is wholly in view).
-    pub fn frame(&mut self, world: &World) -> (Vec<u8>, Vec<(u32, f64, f64, f64, bool)>) {
+    pub fn frame(&mut self, world: &World) -> (Vec<u8>, Vec<FrameTruth>) {
         let things = things(world);
         let pixels = self.renderer.render(&things);
         let cam = self.renderer.spec.camera;
@@ -204,7 +211,7 @@ pub struct VisionScore {
 #[derive(Debug, Default)]
 pub struct Scorer {
     /// Frame instant (0.1 ms) → robot id → (x, y, θ, visible, answered).
-    frames: BTreeMap<i64, BTreeMap<u32, (f64, f64, f64, bool, bool)>>,
+    frames: BTreeMap<i64, BTreeMap<u32, Entry>>,
     poses: u64,
     n: u64,
     sq_pos: f64,
@@ -219,7 +226,7 @@ fn key(t: f64) -> i64 {
 }
 
 impl Scorer {
-    pub fn note_frame(&mut self, t: f64, truth: &[(u32, f64, f64, f64, bool)]) {
+    pub fn note_frame(&mut self, t: f64, truth: &[FrameTruth]) {
         self.frames.insert(
             key(t),
             truth

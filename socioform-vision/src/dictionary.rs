@@ -52,8 +52,8 @@ mod tests {
         let d = Dictionary::load().expect("dictionary");
         assert_eq!(d.cells.len(), 50);
         for m in &d.cells {
-            for k in 0..CELLS {
-                assert!(!m[0][k] && !m[CELLS - 1][k] && !m[k][0] && !m[k][CELLS - 1]);
+            for (k, row) in m.iter().enumerate() {
+                assert!(!m[0][k] && !m[CELLS - 1][k] && !row[0] && !row[CELLS - 1]);
             }
         }
         for a in 0..50 {

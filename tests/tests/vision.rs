@@ -147,7 +147,8 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
         kind: Kind::Obstacle { radius: 0.15 },
     };
     // (stamp, things, the robot ids that must be published, the ids that may be).
-    let cases: Vec<(f64, Vec<Thing>, Vec<u32>, Vec<u32>)> = vec![
+    type Case = (f64, Vec<Thing>, Vec<u32>, Vec<u32>);
+    let cases: Vec<Case> = vec![
         // R3 and R4 missing.
         (
             1.0,

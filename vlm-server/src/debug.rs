@@ -39,6 +39,7 @@ fn text(img: &mut Mat, s: &str, at: (f64, f64), colour: Scalar) -> anyhow::Resul
 }
 
 /// Writes one annotated frame.
+#[allow(clippy::too_many_arguments)] // one frame's parts, passed as they are
 pub fn write(
     dir: &Path,
     seq: u64,
@@ -125,7 +126,7 @@ pub fn write(
         yellow,
     )?;
     let path = dir.join(format!("frame-{seq:06}.png"));
-    let ok = imgcodecs::imwrite(&path.display().to_string(), &img, &Vector::new())?;
+    let ok = imgcodecs::imwrite(path.display().to_string(), &img, &Vector::new())?;
     if !ok {
         anyhow::bail!("OpenCV could not write {}", path.display());
     }

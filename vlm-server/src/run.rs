@@ -45,7 +45,6 @@ pub async fn run(
     opts: Options,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<Summary> {
-    let _token = bus.alive(&keys.alive("vlm-server", "0")).await?;
     let (slot, mut latest) = watch::channel::<Option<Arc<Frame>>>(None);
     let clock = FollowedClock::default();
     let _clock_sub = {
@@ -104,6 +103,8 @@ pub async fn run(
         }
     }
     drop(slot);
+    // Alive once it listens: a frame sent after the token is seen is not lost.
+    let _token = bus.alive(&keys.alive("vlm-server", "0")).await?;
     if let Some(d) = &opts.debug_out {
         std::fs::create_dir_all(d)?;
     }

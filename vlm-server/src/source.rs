@@ -91,13 +91,13 @@ pub fn capture(
     let (mut cap, pace) = match source {
         Source::V4l2(dev) => {
             let cap =
-                videoio::VideoCapture::from_file(&dev.display().to_string(), videoio::CAP_V4L2)
+                videoio::VideoCapture::from_file(dev.display().to_string(), videoio::CAP_V4L2)
                     .with_context(|| format!("open {}", dev.display()))?;
             (cap, None)
         }
         Source::File(path) => {
             let cap =
-                videoio::VideoCapture::from_file(&path.display().to_string(), videoio::CAP_ANY)
+                videoio::VideoCapture::from_file(path.display().to_string(), videoio::CAP_ANY)
                     .with_context(|| format!("open {}", path.display()))?;
             let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
             let fps = if fps.is_finite() && fps > 0.0 {
@@ -168,7 +168,7 @@ pub fn images(
         if stop.load(std::sync::atomic::Ordering::Relaxed) {
             break;
         }
-        let img = imgcodecs::imread(&f.display().to_string(), imgcodecs::IMREAD_GRAYSCALE)
+        let img = imgcodecs::imread(f.display().to_string(), imgcodecs::IMREAD_GRAYSCALE)
             .map_err(|e| anyhow!("{}: {e}", f.display()))?;
         if img.empty() {
             tracing::warn!("{}: not an image; skipped", f.display());
