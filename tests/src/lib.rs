@@ -99,7 +99,7 @@ pub fn target_dir() -> PathBuf {
 }
 
 /// The path of one of the workspace's binaries (`sim-world`, `agent`,
-/// `virtual-center`, `lab`), built once per test process: cargo builds
+/// `virtual-center`, `lab`, `vlm-server`), built once per test process: cargo builds
 /// `CARGO_BIN_EXE_*` only for the package under test.
 pub fn binary(name: &str) -> PathBuf {
     static BUILT: std::sync::OnceLock<()> = std::sync::OnceLock::new();
@@ -121,6 +121,8 @@ pub fn binary(name: &str) -> PathBuf {
                 "lab",
                 "-p",
                 "socioform-net",
+                "-p",
+                "vlm-server",
             ])
             .output()
             .unwrap_or_else(|e| panic!("cannot run {}: {e}", cargo.display()));
