@@ -1,0 +1,276 @@
+//! The scene channel: one `foxglove.SceneUpdate` per instant, so Foxglove's 3D
+//! panel shows the lab with no set-up: robot bodies (cylinders, with a heading
+//! arrow and their id), their safety circles, the obstacles with their safety
+//! regions, every robot's reference and each group's virtual center.
+//!
+//! All entities are in frame `world` (metres, z up, the floor at z = 0) and live
+//! until the next update replaces them by id.
+
+use serde_json::{json, Value};
+
+/// A robot as the scene shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneRobot {
+    pub id: u32,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+/// An obstacle as the scene shows it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SceneObstacle {
+    Circle {
+        id: u32,
+        x: f64,
+        y: f64,
+        radius: f64,
+    },
+    Wall {
+        id: u32,
+        a: (f64, f64),
+        b: (f64, f64),
+    },
+}
+
+/// A group's virtual center.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneCenter {
+    pub group: String,
+    pub x: f64,
+    pub y: f64,
+    pub heading: f64,
+}
+
+/// One instant of the lab.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Scene {
+    /// Seconds (the recording's time base).
+    pub stamp: f64,
+    /// Body radius R (m).
+    pub body_radius: f64,
+    /// Radius of the circle drawn around each body (m).
+    pub safety_radius: f64,
+    /// Obstacle safety distance from the surface (m).
+    pub obstacle_safe_distance: f64,
+    pub robots: Vec<SceneRobot>,
+    pub obstacles: Vec<SceneObstacle>,
+    /// (robot id, x, y) of each reference r_i^d.
+    pub references: Vec<(u32, f64, f64)>,
+    pub centers: Vec<SceneCenter>,
+}
+
+/// Body height drawn (m): a NAO's.
+const BODY_H: f64 = 0.57;
+const OBSTACLE_H: f64 = 0.5;
+
+/// `{sec, nsec}` of a stamp in seconds (negative or non-finite stamps give 0).
+pub fn time(stamp: f64) -> Value {
+    let ns = crate::stamp_ns(stamp);
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+fn yaw(theta: f64) -> Value {
+    json!({"x": 0.0, "y": 0.0, "z": (theta / 2.0).sin(), "w": (theta / 2.0).cos()})
+}
+fn at(x: f64, y: f64, z: f64, theta: f64) -> Value {
+    json!({"position": {"x": x, "y": y, "z": z}, "orientation": yaw(theta)})
+}
+fn rgba(r: f64, g: f64, b: f64, a: f64) -> Value {
+    json!({"r": r, "g": g, "b": b, "a": a})
+}
+/// The same palette as the plots (matplotlib's tab10 without grey).
+fn robot_color(i: usize, a: f64) -> Value {
+    const P: [(u8, u8, u8); 9] = [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (214, 39, 40),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (188, 189, 34),
+        (23, 190, 207),
+    ];
+    let (r, g, b) = P[i % P.len()];
+    rgba(
+        f64::from(r) / 255.0,
+        f64::from(g) / 255.0,
+        f64::from(b) / 255.0,
+        a,
+    )
+}
+
+fn entity(id: String, stamp: f64, parts: Value) -> Value {
+    let mut e = json!({
+        "timestamp": time(stamp),
+        "frame_id": "world",
+        "id": id,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": false,
+        "metadata": [],
+        "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
+        "lines": [], "triangles": [], "texts": [], "models": [],
+    });
+    if let (Some(e), Some(p)) = (e.as_object_mut(), parts.as_object()) {
+        for (k, v) in p {
+            e.insert(k.clone(), v.clone());
+        }
+    }
+    e
+}
+
+fn ring(x: f64, y: f64, r: f64, n: usize) -> Value {
+    let pts: Vec<Value> = (0..n)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / n as f64;
+            json!({"x": x + r * a.cos(), "y": y + r * a.sin(), "z": 0.01})
+        })
+        .collect();
+    Value::Array(pts)
+}
+
+fn loop_line(points: Value, thickness: f64, color: Value) -> Value {
+    json!({"type": 1, "pose": at(0.0, 0.0, 0.0, 0.0), "thickness": thickness,
+        "scale_invariant": false, "points": points, "color": color, "colors": [], "indices": []})
+}
+
+/// The `foxglove.SceneUpdate` message of one instant.
+pub fn scene_update(s: &Scene) -> Value {
+    let mut entities = Vec::new();
+    for (i, r) in s.robots.iter().enumerate() {
+        entities.push(entity(
+            format!("robot/{}", r.id),
+            s.stamp,
+            json!({
+                "cylinders": [{
+                    "pose": at(r.x, r.y, BODY_H / 2.0, r.theta),
+                    "size": {"x": 2.0 * s.body_radius, "y": 2.0 * s.body_radius, "z": BODY_H},
+                    "bottom_scale": 1.0, "top_scale": 1.0, "color": robot_color(i, 0.85)}],
+                "arrows": [{
+                    "pose": at(r.x, r.y, BODY_H + 0.02, r.theta),
+                    "shaft_length": 0.25, "shaft_diameter": 0.04,
+                    "head_length": 0.1, "head_diameter": 0.09, "color": rgba(0.1, 0.1, 0.1, 1.0)}],
+                "lines": [loop_line(ring(r.x, r.y, s.safety_radius, 48), 0.015, robot_color(i, 0.6))],
+                "texts": [{
+                    "pose": at(r.x, r.y, BODY_H + 0.25, 0.0), "billboard": true,
+                    "font_size": 14.0, "scale_invariant": true,
+                    "color": rgba(0.0, 0.0, 0.0, 1.0), "text": format!("R{}", r.id)}],
+            }),
+        ));
+    }
+    for o in &s.obstacles {
+        match *o {
+            SceneObstacle::Circle { id, x, y, radius } => entities.push(entity(
+                format!("obstacle/{id}"),
+                s.stamp,
+                json!({
+                    "cylinders": [{
+                        "pose": at(x, y, OBSTACLE_H / 2.0, 0.0),
+                        "size": {"x": 2.0 * radius, "y": 2.0 * radius, "z": OBSTACLE_H},
+                        "bottom_scale": 1.0, "top_scale": 1.0, "color": rgba(0.45, 0.45, 0.45, 1.0)}],
+                    "lines": [loop_line(ring(x, y, radius + s.obstacle_safe_distance, 64),
+                        0.01, rgba(0.3, 0.3, 0.3, 0.7))],
+                }),
+            )),
+            SceneObstacle::Wall { id, a, b } => entities.push(entity(
+                format!("obstacle/{id}"),
+                s.stamp,
+                json!({"lines": [{
+                    "type": 0, "pose": at(0.0, 0.0, 0.0, 0.0), "thickness": 0.05,
+                    "scale_invariant": false,
+                    "points": [{"x": a.0, "y": a.1, "z": 0.05}, {"x": b.0, "y": b.1, "z": 0.05}],
+                    "color": rgba(0.2, 0.2, 0.2, 1.0), "colors": [], "indices": []}]}),
+            )),
+        }
+    }
+    for (i, &(id, x, y)) in s.references.iter().enumerate() {
+        let k = s.robots.iter().position(|r| r.id == id).unwrap_or(i);
+        entities.push(entity(
+            format!("reference/{id}"),
+            s.stamp,
+            json!({"cylinders": [{
+                "pose": at(x, y, 0.005, 0.0),
+                "size": {"x": 0.08, "y": 0.08, "z": 0.01},
+                "bottom_scale": 1.0, "top_scale": 1.0, "color": robot_color(k, 0.9)}]}),
+        ));
+    }
+    for c in &s.centers {
+        entities.push(entity(
+            format!("center/{}", c.group),
+            s.stamp,
+            json!({
+                "arrows": [{
+                    "pose": at(c.x, c.y, 0.02, c.heading),
+                    "shaft_length": 0.3, "shaft_diameter": 0.03,
+                    "head_length": 0.12, "head_diameter": 0.08, "color": rgba(0.85, 0.1, 0.1, 1.0)}],
+                "texts": [{
+                    "pose": at(c.x, c.y, 0.2, 0.0), "billboard": true, "font_size": 12.0,
+                    "scale_invariant": true, "color": rgba(0.6, 0.0, 0.0, 1.0),
+                    "text": format!("VC {}", c.group)}],
+            }),
+        ));
+    }
+    json!({"deletions": [], "entities": entities})
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_scene_has_one_entity_per_thing_shown() {
+        let s = Scene {
+            stamp: 1.25,
+            body_radius: 0.2,
+            safety_radius: 0.35,
+            obstacle_safe_distance: 0.6,
+            robots: vec![SceneRobot {
+                id: 1,
+                x: 1.0,
+                y: 2.0,
+                theta: 0.5,
+            }],
+            obstacles: vec![
+                SceneObstacle::Circle {
+                    id: 0,
+                    x: 2.0,
+                    y: 0.6,
+                    radius: 0.1,
+                },
+                SceneObstacle::Wall {
+                    id: 1,
+                    a: (0.0, 0.0),
+                    b: (1.0, 0.0),
+                },
+            ],
+            references: vec![(1, 1.1, 2.0)],
+            centers: vec![SceneCenter {
+                group: "g".into(),
+                x: 0.0,
+                y: 0.0,
+                heading: 0.0,
+            }],
+        };
+        let v = scene_update(&s);
+        let e = v["entities"].as_array().expect("entities");
+        let ids: Vec<&str> = e.iter().filter_map(|e| e["id"].as_str()).collect();
+        assert_eq!(
+            ids,
+            [
+                "robot/1",
+                "obstacle/0",
+                "obstacle/1",
+                "reference/1",
+                "center/g"
+            ]
+        );
+        assert_eq!(e[0]["timestamp"]["sec"], 1);
+        assert_eq!(e[0]["timestamp"]["nsec"], 250_000_000);
+        assert_eq!(e[0]["cylinders"][0]["size"]["x"], 0.4);
+        let w = e[0]["cylinders"][0]["pose"]["orientation"]["w"]
+            .as_f64()
+            .expect("w");
+        assert!((w - (0.25f64).cos()).abs() < 1e-12);
+    }
+}
