@@ -9,13 +9,20 @@
 //! - [`metrics`]: separations, clearances, overlaps, goals, formation error → `report.json`.
 //! - [`run`]: a scenario run to its end, with `trajectories.csv`, `report.json`, `trajectories.png`.
 //! - [`plot`]: the plots.
+//! - [`record`]: what goes into a run's `recording.mcap`, in process and live.
+//! - [`score`]: `sim-world score`: the report and plots again, from a recording.
 //! - [`bench`]: the hall benchmark (`sim-world bench`).
 
 pub mod bench;
+pub mod foxglove;
 pub mod grid;
 pub mod latency;
 pub mod live;
 pub mod metrics;
 pub mod plot;
+pub mod record;
+pub mod replay;
 pub mod run;
+pub mod score;
+pub mod timeseries;
 pub mod world;

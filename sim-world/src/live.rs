@@ -31,7 +31,6 @@ use crate::run::{trajectory_plot, write_json_atomic, TrajectoryWriter};
 use crate::world::World;
 
 /// Options of a live run.
-#[derive(Debug, Clone)]
 pub struct LiveOptions {
     pub out: std::path::PathBuf,
     /// Simulated seconds per wall second.
@@ -48,6 +47,10 @@ pub struct LiveOptions {
     pub localization: String,
     pub plot: bool,
     pub seed: u64,
+    /// The scenario's text, kept in the recording so `sim-world score` can re-score it.
+    pub source: Option<crate::record::ScenarioSource>,
+    /// Also serve the recorded channels to Foxglove (the live view).
+    pub tee: Option<Box<dyn socioform_record::Tee>>,
 }
 
 #[derive(Default)]
@@ -68,10 +71,20 @@ pub async fn run_live(
     bus: Bus,
     keys: Keys,
     scenario: Scenario,
-    opts: LiveOptions,
+    mut opts: LiveOptions,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<Report> {
     fs::create_dir_all(&opts.out).with_context(|| format!("create {}", opts.out.display()))?;
+    let recording = crate::record::LiveRecording::start(
+        &bus,
+        &keys,
+        &opts.out,
+        opts.source.as_ref(),
+        &opts.localization,
+        scenario.robots.len(),
+        opts.tee.take(),
+    )
+    .await?;
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
     let params = scenario.params.clone();
     let inbox = Arc::new(Mutex::new(Inbox::default()));
@@ -117,6 +130,7 @@ pub async fn run_live(
 
     let mut world = World::new(scenario);
     let mut recorder = Recorder::new(&world);
+    recording.truth(&world)?;
     let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
     let mut samples: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); ids.len()];
     let mut rng = SplitMix::new(opts.seed);
@@ -226,6 +240,7 @@ pub async fn run_live(
         step += 1;
         let sample = step % sample_every == 0;
         recorder.observe(&world, sample);
+        recording.truth(&world)?;
         if sample {
             keep(&world, &mut samples);
             csv.sample(&world)?;
@@ -257,12 +272,14 @@ pub async fn run_live(
         .await;
     csv.sample(&world)?;
     csv.finish()?;
+    recording.finish().await?;
     let report = recorder.report(&world, "live", &opts.localization);
     write_json_atomic(&opts.out.join("report.json"), &report)?;
     if opts.plot {
         let p = trajectory_plot(&world, &samples);
         plot::trajectories_png(&p, &opts.out.join("trajectories.png"))
             .context("draw trajectories.png")?;
+        crate::score::timeseries_of_recording(&world.scenario, &opts.out)?;
     }
     tracing::info!(dropped = ?bus.drops.snapshot(), "run written to {}", opts.out.display());
     Ok(report)

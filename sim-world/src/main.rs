@@ -61,6 +61,31 @@ enum Command {
         /// Live: seed of the pose noise
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Live: serve the recorded channels to Foxglove over its WebSocket protocol
+        /// at ADDR (default 127.0.0.1:8765)
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+        foxglove: Option<String>,
+        #[command(flatten)]
+        zenoh: socioform_net::ZenohArgs,
+    },
+    /// Recompute report.json, trajectories.png and timeseries.png from a recording
+    Score {
+        /// A run's recording.mcap
+        recording: PathBuf,
+        /// Output directory (created if missing)
+        #[arg(long)]
+        out: PathBuf,
+        /// Do not draw the plots
+        #[arg(long)]
+        no_plot: bool,
+    },
+    /// Republish a recording's messages on Zenoh at their recorded pace
+    Replay {
+        /// A run's recording.mcap
+        recording: PathBuf,
+        /// Recorded seconds per wall second
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
         #[command(flatten)]
         zenoh: socioform_net::ZenohArgs,
     },
@@ -100,17 +125,33 @@ enum Command {
 /// Opens the Zenoh session and runs the live lab on a multi-threaded runtime.
 fn run_live(
     s: Scenario,
-    opts: live::LiveOptions,
+    mut opts: live::LiveOptions,
+    foxglove: Option<String>,
     zenoh: socioform_net::ZenohArgs,
 ) -> anyhow::Result<sim_world::metrics::Report> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let _server = match foxglove {
+            Some(addr) => {
+                let (tee, server) = sim_world::foxglove::serve(&addr).await?;
+                opts.tee = Some(tee);
+                Some(server)
+            }
+            None => None,
+        };
+        socioform_net::cli::with_session(&zenoh, |bus, keys| {
+            live::run_live(bus, keys, s, opts, socioform_net::shutdown::signal())
+        })
+        .await
+    })
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
-        .context("start the async runtime")?;
-    rt.block_on(socioform_net::cli::with_session(&zenoh, |bus, keys| {
-        live::run_live(bus, keys, s, opts, socioform_net::shutdown::signal())
-    }))
+        .context("start the async runtime")
 }
 
 fn main() -> ExitCode {
@@ -129,6 +170,7 @@ fn main() -> ExitCode {
             wait_for_lab,
             cmd_timeout,
             seed,
+            foxglove,
             zenoh,
         } => {
             let s = match socioform_net::cli::load_scenario(&scenario) {
@@ -148,6 +190,13 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             }
+            let source = match sim_world::record::ScenarioSource::read(&scenario) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    return ExitCode::from(2);
+                }
+            };
             let opts = live::LiveOptions {
                 out: out.clone(),
                 time_scale,
@@ -158,8 +207,10 @@ fn main() -> ExitCode {
                 localization,
                 plot: !no_plot,
                 seed,
+                source: Some(source),
+                tee: None,
             };
-            run_live(s, opts, zenoh).map(|report| {
+            run_live(s, opts, foxglove, zenoh).map(|report| {
                 print!("{}", run::summary(&report));
                 println!("  outputs: {}", out.display());
             })
@@ -174,15 +225,53 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
+            let source = match sim_world::record::ScenarioSource::read(&scenario) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    return ExitCode::from(2);
+                }
+            };
             let opts = run::RunOptions {
                 out: out.clone(),
                 progress: std::io::stderr().is_terminal(),
                 plot: !no_plot,
+                source: Some(source),
             };
             run::run(s, &opts).map(|report| {
                 print!("{}", run::summary(&report));
                 println!("  outputs: {}", out.display());
             })
+        }
+        Command::Score {
+            recording,
+            out,
+            no_plot,
+        } => sim_world::score::score(&recording, &out, !no_plot).map(|report| {
+            print!("{}", run::summary(&report));
+            println!("  outputs: {}", out.display());
+        }),
+        Command::Replay {
+            recording,
+            speed,
+            zenoh,
+        } => {
+            if !(speed.is_finite() && speed > 0.0 && speed <= 10_000.0) {
+                eprintln!("error: --speed {speed}: expected a number in (0, 10000]");
+                return ExitCode::from(2);
+            }
+            (|| {
+                let rec = socioform_record::read(&recording)?;
+                let stats = runtime()?.block_on(socioform_net::cli::with_session(
+                    &zenoh,
+                    |bus, keys| async move {
+                        let stop = socioform_net::shutdown::signal();
+                        sim_world::replay::replay(&bus, &keys, &rec, speed, stop).await
+                    },
+                ))?;
+                println!("{}", serde_json::to_string(&stats)?);
+                Ok(())
+            })()
         }
         Command::BenchLatency {
             robots,

@@ -164,7 +164,7 @@ fn darken(c: RGBColor) -> RGBColor {
 }
 
 /// Registers the embedded DejaVu Sans as "sans-serif" (once per process).
-fn ensure_fonts() -> Result<()> {
+pub(crate) fn ensure_fonts() -> Result<()> {
     static FONTS: OnceLock<Result<(), String>> = OnceLock::new();
     FONTS
         .get_or_init(|| {

@@ -73,6 +73,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Draw the plot.
     pub plot: bool,
+    /// The scenario's text, kept in the recording so `sim-world score` can re-score it.
+    pub source: Option<crate::record::ScenarioSource>,
 }
 
 /// The samples kept in memory for the plot: (t, x, y, theta) per robot.
@@ -83,8 +85,23 @@ type Samples = Vec<Vec<(f64, f64, f64, f64)>>;
 /// and the total. Returns the finished world and its metrics.
 pub fn simulate(
     scenario: Scenario,
-    mut on_sample: impl FnMut(&World) -> anyhow::Result<()>,
+    on_sample: impl FnMut(&World) -> anyhow::Result<()>,
     mut on_step: impl FnMut(u64, u64),
+) -> anyhow::Result<(World, Recorder)> {
+    simulate_observed(scenario, on_sample, |_, k, n| {
+        if k > 0 {
+            on_step(k, n);
+        }
+        Ok(())
+    })
+}
+
+/// [`simulate`] with the world handed to `on_step`, at step 0 (the start) and after
+/// every step.
+pub fn simulate_observed(
+    scenario: Scenario,
+    mut on_sample: impl FnMut(&World) -> anyhow::Result<()>,
+    mut on_step: impl FnMut(&World, u64, u64) -> anyhow::Result<()>,
 ) -> anyhow::Result<(World, Recorder)> {
     let mut world = World::new(scenario);
     let mut recorder = Recorder::new(&world);
@@ -94,6 +111,7 @@ pub fn simulate(
     let paths_end = world.scenario.paths_end();
     let settle = world.scenario.settle_time;
     on_sample(&world)?;
+    on_step(&world, 0, steps)?;
     for k in 1..=steps {
         world.step(dt);
         let sample = k % sample_every == 0;
@@ -101,7 +119,7 @@ pub fn simulate(
         if sample {
             on_sample(&world)?;
         }
-        on_step(k, steps);
+        on_step(&world, k, steps)?;
         if settle > 0.0 && world.t + 1e-9 >= paths_end && recorder.all_settled(world.t, settle) {
             if !sample {
                 on_sample(&world)?;
@@ -128,7 +146,18 @@ pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
         b.set_message(scenario.name.clone());
         b
     });
-    let (world, recorder) = simulate(
+    let keys = socioform_wire::Keys::new(socioform_wire::keys::DEFAULT_NAMESPACE)
+        .map_err(anyhow::Error::msg)?;
+    let mut rec = crate::record::RunRecording::create(
+        &opts.out,
+        &keys,
+        opts.source.as_ref(),
+        "in-process",
+        "exact",
+        scenario.robots.len(),
+    )?;
+    let dt = scenario.dt;
+    let (world, recorder) = simulate_observed(
         scenario,
         |world| {
             csv.sample(world)?;
@@ -137,14 +166,20 @@ pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
             }
             Ok(())
         },
-        |k, _| {
+        |world, k, _| {
+            if k > 0 {
+                rec.decisions(world, dt)?;
+            }
+            rec.instant(world)?;
             if let Some(b) = &bar {
                 if k % 64 == 0 {
                     b.set_position(k);
                 }
             }
+            Ok(())
         },
     )?;
+    rec.finish()?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
@@ -155,6 +190,7 @@ pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
         let p = trajectory_plot(&world, &samples);
         plot::trajectories_png(&p, &opts.out.join("trajectories.png"))
             .context("draw trajectories.png")?;
+        crate::score::timeseries_of_recording(&world.scenario, &opts.out)?;
     }
     Ok(report)
 }

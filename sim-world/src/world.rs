@@ -134,6 +134,18 @@ impl World {
         self.walk(dt, commands);
     }
 
+    /// Puts the world at instant `t` with these poses (by robot index; missing ones
+    /// keep theirs), e.g. to replay a recording's truth through the metrics.
+    pub fn set_state(&mut self, t: f64, poses: &[Option<Pose>]) {
+        for (r, p) in self.robots.iter_mut().zip(poses) {
+            if let Some(p) = p {
+                r.pose = *p;
+            }
+        }
+        self.t = t;
+        self.refresh();
+    }
+
     /// The control step of every robot from the current state, into `self.commands`.
     fn control_all(&mut self) {
         let p = &self.scenario.params;

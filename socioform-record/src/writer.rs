@@ -279,6 +279,16 @@ impl RecordingWriter {
         self.finish_inner()
     }
 
+    /// [`RecordingWriter::finish`] in place: later writes fail with [`RecordError::Finished`].
+    pub fn close(&mut self) -> Result<(), RecordError> {
+        self.finish_inner()
+    }
+
+    /// True once finished.
+    pub fn is_finished(&self) -> bool {
+        self.mcap.is_none()
+    }
+
     fn finish_inner(&mut self) -> Result<(), RecordError> {
         let Some(mut mcap) = self.mcap.take() else {
             return Ok(());
