@@ -24,6 +24,7 @@ from mcap.reader import NonSeekingReader, make_reader
 path = sys.argv[1]
 counts, schemas, first, last = Counter(), {}, None, None
 finished = True
+order = {}
 with open(path, "rb") as f:
     try:
         reader = make_reader(f)
@@ -34,8 +35,11 @@ with open(path, "rb") as f:
         finished = False
         f.seek(0)
         reader = NonSeekingReader(f, validate_crcs=True)
+        # In file order: log-time order would hold messages back until the end,
+        # which a cut file never reaches.
+        order = {"log_time_order": False}
     try:
-        for schema, channel, message in reader.iter_messages():
+        for schema, channel, message in reader.iter_messages(**order):
             counts[channel.topic] += 1
             schemas[channel.topic] = (schema.name if schema else "", schema.encoding if schema else "", channel.message_encoding)
             first = message.log_time if first is None else min(first, message.log_time)
@@ -43,7 +47,9 @@ with open(path, "rb") as f:
     except Exception as e:  # a cut file ends inside a record
         finished = False
         print(f"stopped at: {type(e).__name__}: {e}", file=sys.stderr)
-groups = Counter(schemas[t][0] for t in counts for _ in range(counts[t]))
+groups = Counter()
+for topic, n in counts.items():
+    groups[schemas[topic][0]] += n
 print(json.dumps({
     "file": path,
     "finished": finished,
