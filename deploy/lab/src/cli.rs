@@ -91,6 +91,11 @@ pub struct UpArgs {
     #[arg(long, value_name = "S", value_parser = non_negative)]
     pub pose_noise_m: Option<f64>,
 
+    /// Serve the lab to Foxglove over its WebSocket protocol at ADDR (sim-world's
+    /// live view) [default when given without ADDR: 127.0.0.1:8765]
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub foxglove: Option<String>,
+
     /// A process other than sim-world that dies mid-run is reported but does not stop
     /// the run nor fail it (for fault experiments)
     #[arg(long)]

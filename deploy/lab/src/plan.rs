@@ -99,6 +99,9 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> 
     if let Some(s) = up.pose_noise_m {
         sim.extend(["--pose-noise-m".into(), num(s).into()]);
     }
+    if let Some(a) = &up.foxglove {
+        sim.extend(["--foxglove".into(), a.into()]);
+    }
     sim.extend([
         "--localization".into(),
         up.localization.as_str().into(),
@@ -158,6 +161,25 @@ mod tests {
             agent: "/b/agent".into(),
             vlm_server: vision.then(|| "/b/vlm-server".into()),
         }
+    }
+
+    #[test]
+    fn foxglove_is_passed_to_sim_world() {
+        let specs = processes(
+            &up(&["--foxglove", "0.0.0.0:9000"]),
+            &bins(false),
+            &[1],
+            7447,
+        );
+        assert!(
+            args(&specs[0]).contains("--foxglove 0.0.0.0:9000"),
+            "{}",
+            args(&specs[0])
+        );
+        let specs = processes(&up(&["--foxglove"]), &bins(false), &[1], 7447);
+        assert!(args(&specs[0]).contains("--foxglove 127.0.0.1:8765"));
+        let specs = processes(&up(&[]), &bins(false), &[1], 7447);
+        assert!(!args(&specs[0]).contains("--foxglove"));
     }
 
     fn args(spec: &ProcSpec) -> String {
