@@ -86,6 +86,10 @@ enum Command {
         /// Recorded seconds per wall second
         #[arg(long, default_value_t = 1.0)]
         speed: f64,
+        /// Wait up to this many seconds for a subscriber of the first key before
+        /// starting (0: start at once)
+        #[arg(long, default_value_t = 0.0)]
+        wait_for_subscriber: f64,
         #[command(flatten)]
         zenoh: socioform_net::ZenohArgs,
     },
@@ -254,19 +258,26 @@ fn main() -> ExitCode {
         Command::Replay {
             recording,
             speed,
+            wait_for_subscriber,
             zenoh,
         } => {
             if !(speed.is_finite() && speed > 0.0 && speed <= 10_000.0) {
                 eprintln!("error: --speed {speed}: expected a number in (0, 10000]");
                 return ExitCode::from(2);
             }
+            if !(wait_for_subscriber.is_finite() && (0.0..=3600.0).contains(&wait_for_subscriber)) {
+                eprintln!("error: --wait-for-subscriber {wait_for_subscriber}: expected a number in [0, 3600]");
+                return ExitCode::from(2);
+            }
+            let wait = (wait_for_subscriber > 0.0)
+                .then(|| std::time::Duration::from_secs_f64(wait_for_subscriber));
             (|| {
                 let rec = socioform_record::read(&recording)?;
                 let stats = runtime()?.block_on(socioform_net::cli::with_session(
                     &zenoh,
                     |bus, keys| async move {
                         let stop = socioform_net::shutdown::signal();
-                        sim_world::replay::replay(&bus, &keys, &rec, speed, stop).await
+                        sim_world::replay::replay(&bus, &keys, &rec, speed, wait, stop).await
                     },
                 ))?;
                 println!("{}", serde_json::to_string(&stats)?);

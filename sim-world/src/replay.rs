@@ -49,12 +49,14 @@ pub fn plan(rec: &Recording, keys: &Keys) -> Vec<(String, u64, usize)> {
     out
 }
 
-/// Republishes `rec` on `bus` until its end or `shutdown`.
+/// Republishes `rec` on `bus` until its end or `shutdown`. With `wait_for_subscriber`,
+/// first waits (at most that long) until some subscriber matches the first key.
 pub async fn replay(
     bus: &Bus,
     keys: &Keys,
     rec: &Recording,
     speed: f64,
+    wait_for_subscriber: Option<Duration>,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<ReplayStats> {
     anyhow::ensure!(
@@ -62,6 +64,25 @@ pub async fn replay(
         "the replay speed must be a positive number"
     );
     let plan = plan(rec, keys);
+    if let (Some(wait), Some((key, _, _))) = (wait_for_subscriber, plan.first()) {
+        let p = bus.publisher(key).await?;
+        let until = Instant::now() + wait;
+        loop {
+            let matching = p
+                .matching_status()
+                .await
+                .map_err(|e| anyhow::anyhow!("matching status of {key}: {e}"))?
+                .matching();
+            if matching {
+                break;
+            }
+            if Instant::now() >= until {
+                tracing::warn!("no subscriber of {key} after {wait:?}; replaying anyway");
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
     let first = plan.first().map_or(0, |p| p.1);
     let last = plan.last().map_or(0, |p| p.1);
     let started = Instant::now();

@@ -207,3 +207,105 @@ fn a_live_run_rescores_to_its_own_report() {
     let scored = report(&again.join("report.json"));
     assert_eq!(live, scored, "sim-world score differs from the live run");
 }
+
+/// `sim-world replay` republishes every key message of a recording, payloads
+/// unchanged, on the recorded keys moved under the replay's namespace.
+#[tokio::test(flavor = "multi_thread")]
+async fn replay_republishes_every_recorded_message() {
+    let out = scratch("rec-replay");
+    let st = Command::new(binary("sim-world"))
+        .args(["run", "--no-plot", "--scenario"])
+        .arg(workspace().join("deploy/scenarios/head-on.toml"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("run sim-world");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let rec = socioform_record::read(&out.join("recording.mcap")).expect("read");
+    let ns = format!("test-replay-{}", std::process::id());
+    let mut want: Vec<(String, Vec<u8>)> = rec
+        .messages
+        .iter()
+        .filter(|m| Group::of("socioform", &m.topic).is_some())
+        .map(|m| (m.topic.replacen("socioform", &ns, 1), m.data.clone()))
+        .collect();
+    assert!(want.len() > 100);
+
+    let port = socioform_tests::free_port();
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("listen/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]")),
+        ("scouting/multicast/enabled", "false".to_string()),
+    ] {
+        c.insert_json5(k, &v).expect("config");
+    }
+    let session = zenoh::open(c).await.expect("open session");
+    let got = Arc::new(Mutex::new(Vec::new()));
+    let g = got.clone();
+    let _sub = session
+        .declare_subscriber(format!("{ns}/**"))
+        .callback(move |s| {
+            if let Ok(mut v) = g.lock() {
+                v.push((
+                    s.key_expr().as_str().to_string(),
+                    s.payload().to_bytes().to_vec(),
+                ));
+            }
+        })
+        .await
+        .expect("subscribe");
+    let st = tokio::task::spawn_blocking(move || {
+        Command::new(binary("sim-world"))
+            .arg("replay")
+            .arg(out.join("recording.mcap"))
+            .args([
+                "--speed",
+                "20",
+                "--wait-for-subscriber",
+                "60",
+                "--no-multicast-scouting",
+            ])
+            .args([
+                "--connect",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--namespace",
+                &ns,
+            ])
+            .output()
+            .expect("run sim-world replay")
+    })
+    .await
+    .expect("join");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let stats: serde_json::Value =
+        serde_json::from_slice(&st.stdout).expect("replay prints one JSON line");
+    assert_eq!(stats["published"], want.len());
+    // Wait (with a deadline) for the last messages to arrive.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while got.lock().expect("got").len() < want.len() && Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let mut have = got.lock().expect("got").clone();
+    have.sort();
+    want.sort();
+    assert_eq!(
+        have.len(),
+        want.len(),
+        "received {} of {}",
+        have.len(),
+        want.len()
+    );
+    assert!(
+        have == want,
+        "the replayed payloads differ from the recorded ones"
+    );
+}
