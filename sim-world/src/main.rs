@@ -223,8 +223,13 @@ fn main() -> ExitCode {
             scenario,
             out,
             no_plot,
+            foxglove,
             ..
         } => {
+            if foxglove.is_some() {
+                eprintln!("error: --foxglove serves a live run: add --live");
+                return ExitCode::from(2);
+            }
             let s = match socioform_net::cli::load_scenario(&scenario) {
                 Ok(s) => s,
                 Err(code) => return code,
