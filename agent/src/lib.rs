@@ -470,6 +470,7 @@ pub async fn run(
     }
     let mut logged: HashMap<u32, (String, Vec<u32>)> = HashMap::new();
     let mut adjacency_stamp = f64::NEG_INFINITY;
+    let mut obstacle_stamps: HashMap<u32, f64> = HashMap::new();
     let mut publishers = HashMap::new();
     for &id in &opts.ids {
         let cmd = bus.publisher(&keys.robot_cmd(id)).await?;
@@ -582,6 +583,20 @@ pub async fn run(
                     }
                 }
                 Event::Obstacle(m) => {
+                    // The newest pose of an obstacle wins, as for robots: an
+                    // older one (a late or forged message) never moves it back.
+                    if obstacle_stamps
+                        .get(&m.id)
+                        .is_some_and(|&old| m.stamp < old && !future(old))
+                    {
+                        bus.drops.drop_one(
+                            "obstacle-pose",
+                            "old",
+                            "older than the obstacle's pose in use",
+                        );
+                        continue;
+                    }
+                    obstacle_stamps.insert(m.id, m.stamp);
                     world.obstacles.insert(
                         m.id,
                         Obstacle::Circle {

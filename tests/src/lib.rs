@@ -3,10 +3,10 @@
 
 use std::path::PathBuf;
 
-pub mod fault_lab;
-pub mod fault_proxy;
 pub mod acl;
 pub mod bad_input;
+pub mod fault_lab;
+pub mod fault_proxy;
 pub mod signals;
 
 pub use signals::signal;
