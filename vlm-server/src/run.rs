@@ -48,9 +48,11 @@ pub async fn run(
     let (slot, mut latest) = watch::channel::<Option<Arc<Frame>>>(None);
     let clock = FollowedClock::default();
     let _clock_sub = {
-        let c = clock.clone();
-        bus.subscribe::<Clock, _>(&keys.sim_clock(), move |_, m| {
-            c.tick(m.stamp, m.time_scale, m.running)
+        let (c, drops) = (clock.clone(), bus.drops.clone());
+        bus.subscribe::<Clock, _>(&keys.sim_clock(), move |key, m| {
+            if !c.tick(m.stamp, m.time_scale, m.running) {
+                drops.drop_one("clock", "out-of-sequence", key);
+            }
         })
         .await?
     };
