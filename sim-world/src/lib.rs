@@ -26,7 +26,7 @@ pub mod plot;
 pub mod record;
 pub mod replay;
 pub mod run;
-pub mod vision;
 pub mod score;
 pub mod timeseries;
+pub mod vision;
 pub mod world;
