@@ -66,11 +66,15 @@ pub fn safety_radius(world: &World) -> f64 {
     p.body_radius + 0.5 * p.robot_safe_gap
 }
 
+/// Simulated seconds between two camera frames kept in a live recording.
+pub const CAMERA_EVERY_S: f64 = 1.0;
+
 /// The recording of one run.
 pub struct RunRecording {
     writer: RecordingWriter,
     keys: Keys,
     next_obstacles_t: f64,
+    next_camera_t: f64,
     scene_every: u64,
     instants: u64,
 }
@@ -100,6 +104,7 @@ impl RunRecording {
             writer,
             keys: keys.clone(),
             next_obstacles_t: 0.0,
+            next_camera_t: f64::NEG_INFINITY,
             // A scene update carries every robot: above 25 robots, fewer updates.
             scene_every: (robots as u64).div_ceil(25).max(1),
             instants: 0,
@@ -263,11 +268,36 @@ impl RunRecording {
         Ok(())
     }
 
-    /// Records a payload heard on Zenoh, unless it is sim-world's own truth.
+    /// Records a payload heard on Zenoh, unless it is sim-world's own truth. Camera
+    /// frames (`<ns>/sim/camera`, vision runs) are recorded as `foxglove.RawImage`,
+    /// one every [`CAMERA_EVERY_S`] of the frames' clock: a 1280×720 frame is
+    /// 0.9 MB, so every frame would make a paper run's recording 700 MB.
     pub fn heard(&mut self, key: &str, payload: &[u8]) -> anyhow::Result<bool> {
         if self.writer.is_finished() || Group::of(self.keys.namespace(), key) == Some(Group::Truth)
         {
             return Ok(false);
+        }
+        if key == self.keys.sim_camera() {
+            let Ok(f) = socioform_wire::camera::decode_frame(payload) else {
+                return Ok(false);
+            };
+            let h = &f.header;
+            if h.encoding != socioform_wire::camera::MONO8
+                || h.step != h.width
+                || h.stamp < self.next_camera_t
+            {
+                return Ok(false);
+            }
+            self.next_camera_t = h.stamp + CAMERA_EVERY_S;
+            self.writer.write_raw_image_mono8(
+                key,
+                h.stamp,
+                &h.frame_id,
+                h.width,
+                h.height,
+                &f.data,
+            )?;
+            return Ok(true);
         }
         Ok(self.writer.write_key(key, payload)?)
     }

@@ -200,8 +200,17 @@ async fn a_recording_cut_by_sigkill_reads_up_to_seconds_before_the_kill() {
 #[test]
 fn a_live_run_rescores_to_its_own_report() {
     let mut lab = LiveLab::start("paper-fig10", 4.0, &[1, 2, 3, 4], "rec-live");
-    let live = lab.wait_report(Duration::from_secs(400));
+    let mut live = lab.wait_report(Duration::from_secs(400));
     assert_eq!(live["mode"], "live");
+    // What sim-world dropped on the wire is its accounting of the run, not a metric
+    // of the robots' motion, and a recording holds only what decoded: every other
+    // field must come back exactly.
+    assert!(
+        live.as_object_mut()
+            .and_then(|o| o.remove("dropped"))
+            .is_some(),
+        "a live report carries its drop accounting"
+    );
     let again = lab.out.join("scored");
     score(&lab.out.join("recording.mcap"), &again);
     let scored = report(&again.join("report.json"));
