@@ -122,9 +122,13 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
         let session = session.clone();
         let key = key.clone();
         async move {
+            // Blocking congestion control, as sim-world's camera uses: with
+            // Zenoh's default (drop) a burst of 0.9 MB frames can be dropped at
+            // the sender, and the test would wait on frames that never left.
             session
                 .put(&key, bytes)
                 .encoding(zenoh::bytes::Encoding::from(FRAME_ENCODING))
+                .congestion_control(zenoh::qos::CongestionControl::Block)
                 .await
                 .expect("put frame");
         }
