@@ -21,7 +21,7 @@ use socioform_core::scenario::Scenario;
 use socioform_core::social_force::Obstacle;
 use socioform_core::walking::StepCommand;
 use socioform_net::Bus;
-use socioform_wire::{Clock, Keys, ObstaclePose, RobotPose, RobotState, StepCmd, Truth, SCHEMA};
+use socioform_wire::{Clock, Keys, ObstaclePose, RobotPose, RobotState, StepCmd, SCHEMA};
 use tokio::sync::Notify;
 
 use crate::bench::SplitMix;
@@ -334,16 +334,7 @@ async fn publish_instant(
     )
     .await?;
     for r in &world.robots {
-        let truth = Truth {
-            schema: SCHEMA,
-            stamp: t,
-            id: r.id,
-            x: r.pose.x,
-            y: r.pose.y,
-            theta: r.pose.theta,
-            vx: r.velocity.x,
-            vy: r.velocity.y,
-        };
+        let truth = r.truth(t);
         bus.put(&keys.sim_truth(r.id), &truth).await?;
     }
     let silent = opts

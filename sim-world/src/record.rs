@@ -22,7 +22,7 @@ use socioform_core::social_force::Obstacle;
 use socioform_record::scene::{Scene, SceneCenter, SceneObstacle, SceneRobot};
 use socioform_record::{Group, RecordingWriter};
 use socioform_wire::{
-    Clock, Keys, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, Truth, VcState, SCHEMA,
+    Clock, Keys, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, VcState, SCHEMA,
 };
 
 use crate::world::World;
@@ -120,16 +120,7 @@ impl RunRecording {
     pub fn truth(&mut self, world: &World) -> anyhow::Result<()> {
         let t = world.t;
         for r in &world.robots {
-            let m = Truth {
-                schema: SCHEMA,
-                stamp: t,
-                id: r.id,
-                x: r.pose.x,
-                y: r.pose.y,
-                theta: r.pose.theta,
-                vx: r.velocity.x,
-                vy: r.velocity.y,
-            };
+            let m = r.truth(t);
             self.writer.write_message(&self.keys.sim_truth(r.id), &m)?;
         }
         if self.instants % self.scene_every == 0 {

@@ -32,6 +32,22 @@ pub struct Robot {
     pub last: Option<Output>,
 }
 
+impl Robot {
+    /// The ground-truth message of this robot at `t` (`<ns>/sim/robot/<id>/truth`).
+    pub fn truth(&self, t: f64) -> socioform_wire::Truth {
+        socioform_wire::Truth {
+            schema: socioform_wire::SCHEMA,
+            stamp: t,
+            id: self.id,
+            x: self.pose.x,
+            y: self.pose.y,
+            theta: self.pose.theta,
+            vx: self.velocity.x,
+            vy: self.velocity.y,
+        }
+    }
+}
+
 /// The simulated lab.
 #[derive(Debug, Clone)]
 pub struct World {
