@@ -3,9 +3,11 @@
 //! Six robots walk across the paper's area at the NAO's top speed (0.16 m/s),
 //! turning slowly and turning back at the area's edges, past one obstacle; frames
 //! come at 10 Hz. Every frame is rendered (not timed), then timed twice on the same
-//! pixels: socioform's pipeline (detection with its parameters, checks, floor poses,
-//! tracking) and the bare `aruco::detect_markers` with OpenCV's default parameters,
-//! the baseline.
+//! pixels: socioform's pipeline (the [`Finder`]'s search — the whole frame once a
+//! second, windows around the predicted markers in between — checks, floor poses,
+//! tracking) and the bare `aruco::detect_markers` on the whole frame with OpenCV's
+//! default parameters, the baseline. The pipeline's time is also given apart for
+//! the frames searched whole and for those searched in windows.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -18,6 +20,7 @@ use socioform_core::Vec2;
 use crate::detect::{check, Detector};
 use crate::layout::{Layout, Role};
 use crate::render::{marker_visible, Kind, Renderer, Thing};
+use crate::roi::{Finder, FinderParams, Scan};
 use crate::track::{Track, TrackParams};
 use crate::CvError;
 
@@ -52,6 +55,19 @@ pub struct BenchLine {
     /// than wall time (ms per frame, median).
     pub cpu_ms_per_frame_median: f64,
     pub baseline_cpu_ms_median: f64,
+    /// The pipeline's stamp time between whole-frame searches (s).
+    pub full_scan_every_s: f64,
+    /// Frames searched whole, and the pipeline's CPU time on them (ms, median).
+    pub full_scan_frames: usize,
+    pub full_scan_cpu_ms_median: f64,
+    /// Frames searched in windows only, and the pipeline's CPU time on them.
+    pub window_frames: usize,
+    pub window_cpu_ms_median: f64,
+    /// Markers a window did not find again (each sends the next frame to a
+    /// whole-frame search).
+    pub lost_in_windows: u64,
+    /// Markers found only by trying rejected candidates again, enlarged.
+    pub recovered_from_rejected: u64,
     /// The machine's 1-minute load average when the run ended.
     pub load_average: f64,
 }
@@ -142,10 +158,20 @@ pub fn layout() -> Layout {
     l
 }
 
-/// Runs `frames` frames at the camera `spec`.
+/// Runs `frames` frames at the camera `spec` with the finder's default search.
 pub fn bench(spec: CameraSpec, frames: usize, seed: u64) -> Result<BenchLine, CvError> {
+    bench_with(spec, frames, seed, FinderParams::default())
+}
+
+/// Runs `frames` frames at the camera `spec` with the finder's `search`.
+pub fn bench_with(
+    spec: CameraSpec,
+    frames: usize,
+    seed: u64,
+    search: FinderParams,
+) -> Result<BenchLine, CvError> {
     let mut renderer = Renderer::new(spec, seed)?;
-    let tuned = Detector::new(true)?;
+    let mut finder = Finder::new(search)?;
     let baseline = Detector::new(false)?;
     let layout = layout();
     let cam = spec.camera;
@@ -157,6 +183,8 @@ pub fn bench(spec: CameraSpec, frames: usize, seed: u64) -> Result<BenchLine, Cv
     let mut dropped: BTreeMap<String, usize> = BTreeMap::new();
     let (mut ms, mut base_ms) = (Vec::new(), Vec::new());
     let (mut cpu, mut base_cpu) = (Vec::new(), Vec::new());
+    let (mut full_cpu, mut window_cpu) = (Vec::new(), Vec::new());
+    let known = |m: i32| u32::try_from(m).is_ok_and(|m| layout.role(m).is_some());
     // One thread: the time of the pipeline itself, not of how many cores are free.
     opencv::core::set_num_threads(1)?;
     for f in 0..frames {
@@ -172,7 +200,7 @@ pub fn bench(spec: CameraSpec, frames: usize, seed: u64) -> Result<BenchLine, Cv
 
         let start = Instant::now();
         let c0 = thread_cpu_ms();
-        let raws = tuned.raw(&img, cam.width, cam.height)?;
+        let (raws, scan) = finder.find(t, &img, cam.width, cam.height, known)?;
         let outcome = check(&cam, &layout, spec.marker_size, spec.marker_height, &raws);
         let mut estimates = Vec::new();
         for d in &outcome.detections {
@@ -190,7 +218,12 @@ pub fn bench(spec: CameraSpec, frames: usize, seed: u64) -> Result<BenchLine, Cv
             estimates.push((d.marker, e));
         }
         ms.push(start.elapsed().as_secs_f64() * 1e3);
-        cpu.push(thread_cpu_ms() - c0);
+        let spent = thread_cpu_ms() - c0;
+        cpu.push(spent);
+        match scan {
+            Scan::Full => full_cpu.push(spent),
+            Scan::Windows(_) => window_cpu.push(spent),
+        }
 
         let start = Instant::now();
         let c0 = thread_cpu_ms();
@@ -255,6 +288,13 @@ pub fn bench(spec: CameraSpec, frames: usize, seed: u64) -> Result<BenchLine, Cv
         baseline_detection_rate: r6(base_found as f64 / visible.max(1) as f64),
         cpu_ms_per_frame_median: r3(quantile(&mut cpu, 0.5)),
         baseline_cpu_ms_median: r3(quantile(&mut base_cpu, 0.5)),
+        full_scan_every_s: search.full_scan_every_s,
+        full_scan_frames: full_cpu.len(),
+        full_scan_cpu_ms_median: r3(quantile(&mut full_cpu, 0.5)),
+        window_frames: window_cpu.len(),
+        window_cpu_ms_median: r3(quantile(&mut window_cpu, 0.5)),
+        lost_in_windows: finder.counts.lost,
+        recovered_from_rejected: finder.counts.recovered,
         load_average: load_average(),
     })
 }

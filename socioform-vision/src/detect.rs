@@ -100,8 +100,35 @@ impl Detector {
         })
     }
 
+    /// Sets the smallest and largest candidate perimeters, as rates of the image's
+    /// larger side (OpenCV's `minMarkerPerimeterRate`, `maxMarkerPerimeterRate`).
+    pub fn set_perimeter_rates(&mut self, min: f64, max: f64) {
+        self.params.set_min_marker_perimeter_rate(min);
+        self.params.set_max_marker_perimeter_rate(max);
+    }
+
+    /// Sets the adaptive threshold's window sizes: from `min` to `max` pixels by
+    /// `step` (OpenCV's `adaptiveThreshWinSize*`).
+    pub fn set_threshold_windows(&mut self, min: i32, max: i32, step: i32) {
+        self.params.set_adaptive_thresh_win_size_min(min);
+        self.params.set_adaptive_thresh_win_size_max(max);
+        self.params.set_adaptive_thresh_win_size_step(step);
+    }
+
     /// `aruco::detect_markers` on a `width × height` mono8 image.
     pub fn raw(&self, pixels: &[u8], width: u32, height: u32) -> Result<Vec<Raw>, CvError> {
+        Ok(self.raw_and_rejected(pixels, width, height)?.0)
+    }
+
+    /// `aruco::detect_markers` on a `width × height` mono8 image: the markers, and
+    /// the candidates it rejected (quadrilaterals whose bits did not decode).
+    #[allow(clippy::type_complexity)]
+    pub fn raw_and_rejected(
+        &self,
+        pixels: &[u8],
+        width: u32,
+        height: u32,
+    ) -> Result<(Vec<Raw>, Vec<[(f64, f64); 4]>), CvError> {
         if pixels.len() != width as usize * height as usize || width == 0 || height == 0 {
             return Err(CvError(format!(
                 "{} bytes for a {width}×{height} mono8 image",
@@ -120,22 +147,27 @@ impl Detector {
             &self.params,
             &mut rejected,
         )?;
-        let mut out = Vec::with_capacity(ids.len());
-        for (k, id) in ids.iter().enumerate() {
-            let c = corners.get(k)?;
+        let quad = |c: &Vector<Point2f>| -> Option<[(f64, f64); 4]> {
             if c.len() != 4 {
-                continue;
+                return None;
             }
             let mut pts = [(0.0, 0.0); 4];
             for (j, p) in c.iter().enumerate() {
                 pts[j] = (f64::from(p.x), f64::from(p.y));
             }
-            out.push(Raw {
-                marker: id,
-                corners: pts,
-            });
+            Some(pts)
+        };
+        let mut out = Vec::with_capacity(ids.len());
+        for (k, id) in ids.iter().enumerate() {
+            if let Some(pts) = quad(&corners.get(k)?) {
+                out.push(Raw {
+                    marker: id,
+                    corners: pts,
+                });
+            }
         }
-        Ok(out)
+        let rejected = rejected.iter().filter_map(|c| quad(&c)).collect();
+        Ok((out, rejected))
     }
 }
 

@@ -8,6 +8,8 @@
 //!   corners undistorted and carried to the plane of the markers, checks that drop
 //!   what cannot be a marker of this lab (unknown, duplicated, cut by the border, of
 //!   the wrong size), floor poses.
+//! - [`roi`]: where to search: the whole frame now and then, in between only
+//!   windows around each marker's predicted place (enlarged when markers are small).
 //! - [`track`]: a constant-velocity filter per marker: position, heading, velocity,
 //!   quality.
 //! - [`calibrate`]: the camera's pose from floor reference markers at known positions
@@ -23,6 +25,7 @@ pub mod detect;
 pub mod dictionary;
 pub mod layout;
 pub mod render;
+pub mod roi;
 pub mod track;
 
 /// An OpenCV error, said in one line.

@@ -22,8 +22,9 @@ use std::collections::BTreeMap;
 
 use socioform_core::scenario::CameraSpec;
 use socioform_vision::calibrate::calibrate;
-use socioform_vision::detect::{check, Detector, Outcome};
+use socioform_vision::detect::{check, Outcome};
 use socioform_vision::layout::{Layout, Role};
+use socioform_vision::roi::{Finder, FinderParams, Scan};
 use socioform_vision::track::{Track, TrackParams};
 use socioform_vision::CvError;
 use socioform_wire::{ObstaclePose, RobotPose, SCHEMA};
@@ -37,7 +38,7 @@ pub struct Poses {
 
 /// Frames → poses.
 pub struct Pipeline {
-    detector: Detector,
+    finder: Finder,
     pub spec: CameraSpec,
     pub layout: Layout,
     tracks: BTreeMap<u32, Track>,
@@ -61,7 +62,7 @@ impl Pipeline {
         reference_size: f64,
     ) -> Result<Pipeline, CvError> {
         Ok(Pipeline {
-            detector: Detector::new(true)?,
+            finder: Finder::new(FinderParams::default())?,
             spec,
             layout,
             tracks: BTreeMap::new(),
@@ -71,6 +72,12 @@ impl Pipeline {
             counts: BTreeMap::new(),
             resized_from: None,
         })
+    }
+
+    /// How markers are searched for (the whole frame, or windows in between).
+    pub fn set_search(&mut self, params: FinderParams) {
+        self.finder.params = params;
+        self.finder.reset();
     }
 
     fn count(&mut self, key: &str, n: u64) {
@@ -99,7 +106,24 @@ impl Pipeline {
             self.resized_from = Some((cam.width, cam.height));
             self.spec.camera = cam.resized(width, height);
         }
-        let raws = self.detector.raw(pixels, width, height)?;
+        if self.calibrating {
+            // The reference markers are looked for in the whole frame.
+            self.finder.reset();
+        }
+        let layout = &self.layout;
+        let followed = |m: i32| {
+            u32::try_from(m).is_ok_and(|m| {
+                matches!(layout.role(m), Some(Role::Robot(_) | Role::Obstacle { .. }))
+            })
+        };
+        let (raws, scan) = self.finder.find(stamp, pixels, width, height, followed)?;
+        match scan {
+            Scan::Full => self.count("search/whole-frame", 1),
+            Scan::Windows(n) => {
+                self.count("search/windows-only", 1);
+                self.count("search/windows", n as u64);
+            }
+        }
         if self.calibrating {
             let refs = self.layout.references();
             match calibrate(

@@ -9,6 +9,7 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use socioform_core::scenario::{CameraEntry, CameraSpec};
 use socioform_vision::layout::Layout;
+use socioform_vision::roi::FinderParams;
 use vlm_server::source::Source;
 use vlm_server::{calibration, run, Pipeline};
 
@@ -45,6 +46,9 @@ enum Command {
         /// Seed of the sensor noise
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Stamp seconds between whole-frame searches (0: every frame whole)
+        #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+        full_scan_every: f64,
     },
 }
 
@@ -70,6 +74,10 @@ struct RunArgs {
     /// With --debug-out: write every N-th frame
     #[arg(long, value_name = "N", default_value_t = 1)]
     debug_every: u64,
+    /// Stamp seconds between whole-frame searches; in between only windows around
+    /// each marker's predicted place are searched (0: every frame whole)
+    #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+    full_scan_every: f64,
     /// Seconds between status lines (frames, poses, what was dropped)
     #[arg(long, default_value_t = 5.0)]
     status_every: f64,
@@ -95,12 +103,25 @@ fn camera_from(path: &std::path::Path) -> anyhow::Result<CameraSpec> {
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
+fn search_params(full_scan_every: f64) -> anyhow::Result<FinderParams> {
+    anyhow::ensure!(
+        full_scan_every.is_finite() && (0.0..=3600.0).contains(&full_scan_every),
+        "--full-scan-every must be a number of seconds in [0, 3600]"
+    );
+    Ok(FinderParams {
+        full_scan_every_s: full_scan_every,
+        ..FinderParams::default()
+    })
+}
+
 fn bench(
     frames: usize,
     resolutions: &[String],
     camera: Option<PathBuf>,
     seed: u64,
+    full_scan_every: f64,
 ) -> anyhow::Result<()> {
+    let search = search_params(full_scan_every)?;
     let spec = match camera {
         Some(p) => camera_from(&p)?,
         None => CameraEntry::default().check()?,
@@ -115,7 +136,7 @@ fn bench(
             camera: spec.camera.resized(w, h),
             ..spec
         };
-        let line = socioform_vision::bench::bench(s, frames, seed)?;
+        let line = socioform_vision::bench::bench_with(s, frames, seed, search)?;
         println!("{}", serde_json::to_string(&line)?);
     }
     Ok(())
@@ -153,9 +174,14 @@ fn serve(a: RunArgs) -> Result<(), ExitCode> {
         eprintln!("error: --fps and --status-every must be positive numbers");
         return Err(ExitCode::from(2));
     }
+    let search = search_params(a.full_scan_every).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
     let reference_size = cal.as_ref().map_or(spec.marker_size, |c| c.reference_size);
     let result = (|| {
-        let pipeline = Pipeline::new(spec, layout, !refs.is_empty(), reference_size)?;
+        let mut pipeline = Pipeline::new(spec, layout, !refs.is_empty(), reference_size)?;
+        pipeline.set_search(search);
         let opts = run::Options {
             source: a.source,
             fps: a.fps,
@@ -189,7 +215,8 @@ fn main() -> ExitCode {
             resolutions,
             camera,
             seed,
-        }) => socioform_net::cli::exit(bench(frames, &resolutions, camera, seed)),
+            full_scan_every,
+        }) => socioform_net::cli::exit(bench(frames, &resolutions, camera, seed, full_scan_every)),
         None => match serve(cli.run) {
             Ok(()) => ExitCode::SUCCESS,
             Err(c) => c,
