@@ -11,10 +11,7 @@ use socioform_core::{Pose, Vec2};
 
 use crate::grid::Grid;
 
-/// Time constant (s) of the velocity others perceive of a robot: a tracking
-/// filter's smoothing. It also keeps a robot's quick sidestep from being answered
-/// by the other's at the control rate.
-pub const PERCEPTION_TAU: f64 = 0.5;
+pub use socioform_core::social_force::PERCEPTION_TAU;
 
 /// One simulated robot.
 #[derive(Debug, Clone)]

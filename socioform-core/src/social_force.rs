@@ -13,6 +13,14 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{closest_point_on_segment, Vec2};
 use crate::params::Params;
 
+/// Time constant (s) of the velocity a robot is perceived to walk at by the others
+/// (the velocity of [`crate::control::OtherRobot`]): what a localization module's
+/// tracking filter reports, the walked velocity smoothed to first order. It also
+/// keeps a robot's quick sidestep from being answered by the other's at the
+/// control rate. The simulator's perception and vlm-server's published velocity
+/// both use it, so both worlds give the control law the same kind of input.
+pub const PERCEPTION_TAU: f64 = 0.5;
+
 /// A static obstacle on the floor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Obstacle {

@@ -2,6 +2,13 @@
 //! axis (position and velocity, white-noise acceleration), the heading taken as
 //! measured (a marker's corners give it to a fraction of a degree; smoothing it
 //! would only lag a turning robot), and a quality figure.
+//!
+//! The velocity published is the perceived one the control law expects of the
+//! others (`socioform_core::social_force::PERCEPTION_TAU`): the walked velocity
+//! (the measured displacement over each frame interval) smoothed to first order
+//! with that time constant, as the simulator perceives its robots. The Kalman
+//! filter's own velocity reacts faster and carries more of a NAO's step-to-step
+//! sway; it is kept for the prediction only.
 
 use socioform_core::geometry::wrap_angle;
 use socioform_core::Vec2;
@@ -19,6 +26,9 @@ pub struct TrackParams {
     /// A measurement farther than this from the prediction (m) starts a new track.
     /// Default 0.5.
     pub max_jump: f64,
+    /// Time constant (s) of the published velocity's smoothing. Default
+    /// `PERCEPTION_TAU` (0.5).
+    pub velocity_tau: f64,
 }
 
 impl Default for TrackParams {
@@ -28,6 +38,7 @@ impl Default for TrackParams {
             measure_sigma: 0.003,
             max_gap: 1.0,
             max_jump: 0.5,
+            velocity_tau: socioform_core::social_force::PERCEPTION_TAU,
         }
     }
 }
@@ -90,6 +101,9 @@ pub struct Track {
     y: Axis,
     heading: f64,
     updates: u32,
+    /// The last measured position, and the smoothed walked velocity.
+    measured: Vec2,
+    perceived: Vec2,
 }
 
 impl Track {
@@ -100,6 +114,8 @@ impl Track {
             y: Axis::new(position.y, p.measure_sigma),
             heading,
             updates: 1,
+            measured: position,
+            perceived: Vec2::zeros(),
         }
     }
 
@@ -137,6 +153,14 @@ impl Track {
                 self.t = t;
                 self.heading = wrap_angle(heading);
                 self.updates = self.updates.saturating_add(1);
+                let walked = (position - self.measured) / dt;
+                let k = if p.velocity_tau > 0.0 {
+                    (dt / p.velocity_tau).min(1.0)
+                } else {
+                    1.0
+                };
+                self.perceived += (walked - self.perceived) * k;
+                self.measured = position;
             }
         } else if dt == 0.0 && self.updates == 1 {
             *self = Track::new(t, position, heading, p);
@@ -144,7 +168,7 @@ impl Track {
         let young = (f64::from(self.updates) / 3.0).min(1.0);
         Estimate {
             position: Vec2::new(self.x.p, self.y.p),
-            velocity: Vec2::new(self.x.v, self.y.v),
+            velocity: self.perceived,
             heading: self.heading,
             quality: (quality * young).clamp(0.0, 1.0),
         }
@@ -167,8 +191,31 @@ mod tests {
         }
         let e = e.expect("estimates");
         assert!((e.position - v * 5.0).norm() < 1e-6, "{:?}", e.position);
+        // Smoothed as the simulator perceives: 1 − 0.8^50 of the way there.
         assert!((e.velocity - v).norm() < 1e-3, "{:?}", e.velocity);
+        assert!((tr.x.v - v.x).abs() < 1e-3 && (tr.y.v - v.y).abs() < 1e-3);
         assert_eq!(e.quality, 1.0);
+    }
+
+    #[test]
+    fn the_published_velocity_is_the_walked_one_smoothed_as_the_simulator_perceives() {
+        let p = TrackParams::default();
+        // Standing, then walking at v from t = 1 s.
+        let v = Vec2::new(0.16, 0.0);
+        let mut tr = Track::new(0.0, Vec2::zeros(), 0.0, &p);
+        let mut perceived = Vec2::zeros();
+        for k in 1..=30 {
+            let t = k as f64 * 0.1;
+            let at = v * (t - 1.0).max(0.0);
+            let e = tr.update(t, at, 0.0, 1.0, &p);
+            let walked = if t > 1.0 + 1e-9 { v } else { Vec2::zeros() };
+            perceived += (walked - perceived) * (0.1 / p.velocity_tau);
+            assert!(
+                (e.velocity - perceived).norm() < 1e-9,
+                "t = {t}: {:?} against {perceived:?}",
+                e.velocity
+            );
+        }
     }
 
     #[test]
