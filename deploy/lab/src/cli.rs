@@ -10,8 +10,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
     version,
     about = "socioform's launcher: the whole lab on one machine, one process per robot",
     long_about = "socioform's launcher: the whole lab on one machine, one process per robot.\n\n\
-        `lab up` starts sim-world, virtual-center, one agent per robot (and vlm-server with \
-        --localization vision) as child processes. They are Zenoh peers on loopback: sim-world \
+        `lab up` starts sim-world, virtual-center, vlm-server (unless --localization truth) and \
+        one agent per robot as child processes. They are Zenoh peers on loopback: sim-world \
         listens on tcp/127.0.0.1:PORT, the others connect to it; multicast scouting is off and no \
         Zenoh router is needed. Their output is shown prefixed with their names and kept in \
         OUT/lab.log. The run ends when sim-world ends the scenario; then the others are stopped \
@@ -71,8 +71,10 @@ pub struct UpArgs {
     #[arg(long, value_name = "K", default_value_t = 1.0, value_parser = positive)]
     pub time_scale: f64,
 
-    /// Where the robots' poses come from
-    #[arg(long, value_enum, default_value_t = Localization::Truth)]
+    /// Where the robots' poses come from: vlm-server's ArUco detection in the
+    /// overhead camera's frames (vision), or sim-world's ground truth with noise
+    /// (truth)
+    #[arg(long, value_enum, default_value_t = Localization::Vision)]
     pub localization: Localization,
 
     /// Directory holding sim-world, virtual-center, agent and vlm-server
@@ -169,7 +171,7 @@ mod tests {
             panic!("not up")
         };
         assert_eq!(up.time_scale, 1.0);
-        assert_eq!(up.localization, Localization::Truth);
+        assert_eq!(up.localization, Localization::Vision);
         assert_eq!(up.namespace, "socioform");
         assert_eq!(up.port, None);
         assert_eq!(up.pose_noise_m, None);

@@ -168,7 +168,7 @@ mod tests {
     #[test]
     fn foxglove_is_passed_to_sim_world() {
         let specs = processes(
-            &up(&["--foxglove", "0.0.0.0:9000"]),
+            &up(&["--foxglove", "0.0.0.0:9000", "--localization", "truth"]),
             &bins(false),
             &[1],
             7447,
@@ -178,9 +178,14 @@ mod tests {
             "{}",
             args(&specs[0])
         );
-        let specs = processes(&up(&["--foxglove"]), &bins(false), &[1], 7447);
+        let specs = processes(
+            &up(&["--foxglove", "--localization", "truth"]),
+            &bins(false),
+            &[1],
+            7447,
+        );
         assert!(args(&specs[0]).contains("--foxglove 127.0.0.1:8765"));
-        let specs = processes(&up(&[]), &bins(false), &[1], 7447);
+        let specs = processes(&up(&["--localization", "truth"]), &bins(false), &[1], 7447);
         assert!(!args(&specs[0]).contains("--foxglove"));
     }
 
@@ -194,7 +199,12 @@ mod tests {
 
     #[test]
     fn truth_runs_sim_world_the_center_and_one_agent_per_robot() {
-        let specs = processes(&up(&[]), &bins(false), &[1, 2, 7], 7447);
+        let specs = processes(
+            &up(&["--localization", "truth"]),
+            &bins(false),
+            &[1, 2, 7],
+            7447,
+        );
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,

@@ -139,6 +139,8 @@ impl Run {
             .arg(&self.out)
             .arg("--bin-dir")
             .arg(fake_bin_dir())
+            // The stand-ins are sim-world, virtual-center and agent only.
+            .args(["--localization", "truth"])
             .args(extra)
             .env("LAB_FAKE_DIR", &self.fake)
             .env("FAKE_SIM", sim)
