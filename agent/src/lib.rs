@@ -270,6 +270,10 @@ impl Robot {
 /// clocks of different machines, and a simulation clock heard a little late.
 pub const FUTURE_TOLERANCE: f64 = 1.0;
 
+/// Longest a decided state waits for the inputs queued behind it to be answered
+/// first (their commands go out before it).
+pub const STATE_DEFER: std::time::Duration = std::time::Duration::from_millis(5);
+
 /// Options of a run.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -479,6 +483,9 @@ pub async fn run(
     }
     tracing::info!(robots = ?opts.ids, "agent running");
 
+    // States decided but not yet published (the newest per robot), and since when.
+    let mut pending_states: std::collections::BTreeMap<u32, RobotState> = Default::default();
+    let mut states_waiting_since = std::time::Instant::now();
     let min_gap = 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999;
     let mut watchdog = tokio::time::interval(std::time::Duration::from_millis(100));
     watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -503,6 +510,7 @@ pub async fn run(
                         log_mode(&mut logged, &d);
                         if let Some((cmd, state)) = publishers.get(&r.id) {
                             bus.send(cmd, &d.cmd).await?;
+                            pending_states.remove(&r.id);
                             bus.send(state, &d.state).await?;
                         }
                     }
@@ -660,21 +668,34 @@ pub async fn run(
             tracing::debug!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
             decisions.push(d);
         }
-        // The commands first: they are what the robots wait for.
+        // The commands first: they are what the robots wait for. The states follow
+        // once no input is waiting (or after STATE_DEFER at most), so a burst of
+        // poses is answered with every command before the states of any of them.
         for d in &decisions {
             if let Some((cmd, _)) = publishers.get(&d.cmd.id) {
                 bus.send(cmd, &d.cmd).await?;
             }
         }
         let decided_in = batch_started.elapsed();
-        for d in &decisions {
-            if let Some((_, state)) = publishers.get(&d.state.id) {
-                bus.send(state, &d.state).await?;
+        let decided = decisions.len();
+        for d in decisions {
+            if pending_states.is_empty() {
+                states_waiting_since = std::time::Instant::now();
+            }
+            pending_states.insert(d.state.id, d.state);
+        }
+        if !pending_states.is_empty()
+            && (rx.is_empty() || states_waiting_since.elapsed() >= STATE_DEFER)
+        {
+            for (id, m) in std::mem::take(&mut pending_states) {
+                if let Some((_, state)) = publishers.get(&id) {
+                    bus.send(state, &m).await?;
+                }
             }
         }
-        if !decisions.is_empty() {
+        if decided > 0 {
             tracing::trace!(
-                decisions = decisions.len(),
+                decisions = decided,
                 decided_and_commanded_us = decided_in.as_micros() as u64,
                 total_us = batch_started.elapsed().as_micros() as u64,
                 "batch"
