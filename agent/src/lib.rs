@@ -122,9 +122,19 @@ impl Robot {
     /// position; a pose older than `t.other_pose` inflated by how far the robot could
     /// have walked since (age × top speed); one older than `t.other_pose_forget`
     /// left out (SPEC §5: "for a bounded time"). The inflation is therefore at most
-    /// `t.other_pose_forget × top speed`.
-    pub fn avoided(&self, p: &Params, world: &World, stamp: f64, t: &Timeouts) -> Vec<OtherRobot> {
+    /// `t.other_pose_forget × top speed`. Robots farther from `own` than the
+    /// interaction radius (beyond their inflation) are left out, as the control
+    /// step would ignore them and as the simulator's grid does.
+    pub fn avoided(
+        &self,
+        p: &Params,
+        world: &World,
+        own: Vec2,
+        stamp: f64,
+        t: &Timeouts,
+    ) -> Vec<OtherRobot> {
         let speed = p.max_speed();
+        let range = p.interaction_radius();
         let mut others = Vec::new();
         for (&j, q) in &world.poses {
             if j == self.id {
@@ -135,6 +145,10 @@ impl Robot {
                 continue;
             }
             let inflation = if age > t.other_pose { age * speed } else { 0.0 };
+            let position = Vec2::new(q.x, q.y);
+            if (position - own).norm() - inflation > range {
+                continue;
+            }
             let v = Vec2::new(q.vx, q.vy);
             let intent = match world.states.get(&j) {
                 Some(s)
@@ -146,7 +160,7 @@ impl Robot {
                 _ => v,
             };
             others.push(OtherRobot {
-                position: Vec2::new(q.x, q.y),
+                position,
                 velocity: v,
                 intent,
                 inflation,
@@ -205,7 +219,7 @@ impl Robot {
         if heard.len() < self.neighbours.len() && mode == "tracking" {
             mode = "degraded";
         }
-        let others = self.avoided(p, world, stamp, t);
+        let others = self.avoided(p, world, Vec2::new(own.x, own.y), stamp, t);
         let obstacles: Vec<Obstacle> = world
             .walls
             .iter()
@@ -1009,11 +1023,12 @@ mod tests {
         let t = Timeouts::default();
         let mut world = World::default();
         world.poses.insert(3, pose(3, 10.0, 2.0, 0.0));
-        let fresh = r.avoided(&p, &world, 10.0 + t.other_pose * 0.5, &t);
+        let near = Vec2::new(1.5, 0.0);
+        let fresh = r.avoided(&p, &world, near, 10.0 + t.other_pose * 0.5, &t);
         assert_eq!(fresh.len(), 1);
         assert_eq!(fresh[0].inflation, 0.0);
         let age = t.other_pose + 1.0;
-        let stale = r.avoided(&p, &world, 10.0 + age, &t);
+        let stale = r.avoided(&p, &world, near, 10.0 + age, &t);
         assert_eq!(stale.len(), 1);
         assert_eq!(
             stale[0].position,
@@ -1024,7 +1039,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         for k in 0..200 {
             let a = k as f64 * 0.05;
-            for o in r.avoided(&p, &world, 10.0 + a, &t) {
+            for o in r.avoided(&p, &world, near, 10.0 + a, &t) {
                 worst = worst.max(o.inflation);
             }
         }
@@ -1033,8 +1048,11 @@ mod tests {
             "{worst}"
         );
         assert!(r
-            .avoided(&p, &world, 10.0 + t.other_pose_forget + 0.01, &t)
+            .avoided(&p, &world, near, 10.0 + t.other_pose_forget + 0.01, &t)
             .is_empty());
+        // Beyond the interaction radius (and its inflation) it is left out.
+        let far = Vec2::new(2.0 + p.interaction_radius() + 0.01, 0.0);
+        assert!(r.avoided(&p, &world, far, 10.0, &t).is_empty());
     }
 
     #[test]

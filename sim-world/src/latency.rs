@@ -345,11 +345,20 @@ pub async fn bench_latency(
             .spawn()
             .with_context(|| format!("start {}", agent_bin.display()))?;
         let period = Duration::from_secs_f64(1.0 / rate_hz);
+        // Publishers declared once per key, as sim-world and virtual-center do.
+        let mut publishers = Vec::with_capacity(n);
+        for id in 1..=n as u32 {
+            let r = bus.publisher(&keys.vc_ref(&format!("r{id}"), id)).await?;
+            let p = bus.publisher(&keys.robot_pose(id)).await?;
+            publishers.push((r, p));
+        }
+        let publishers = Arc::new(publishers);
         let publish = |warm: bool| {
-            let (bus, keys, sent) = (bus.clone(), keys.clone(), sent.clone());
+            let (bus, sent, publishers) = (bus.clone(), sent.clone(), publishers.clone());
             async move {
                 let stamp = wall_now();
-                for id in 1..=n as u32 {
+                for (k, (ref_pub, pose_pub)) in publishers.iter().enumerate() {
+                    let id = k as u32 + 1;
                     let y = 2.0 * id as f64;
                     let r = Reference {
                         schema: SCHEMA,
@@ -361,7 +370,7 @@ pub async fn bench_latency(
                         vx: 0.1,
                         vy: 0.0,
                     };
-                    bus.put(&keys.vc_ref(&format!("r{id}"), id), &r).await?;
+                    bus.send(ref_pub, &r).await?;
                     let p = RobotPose {
                         schema: SCHEMA,
                         stamp,
@@ -378,7 +387,7 @@ pub async fn bench_latency(
                             g.insert((id, stamp.to_bits()), Instant::now());
                         }
                     }
-                    bus.put(&keys.robot_pose(id), &p).await?;
+                    bus.send(pose_pub, &p).await?;
                 }
                 anyhow::Ok(())
             }
