@@ -39,6 +39,9 @@ pub struct LatencyLine {
     pub raw_burst_rtt_p50_ms: f64,
     pub raw_burst_rtt_p99_ms: f64,
     pub control_step_us: f64,
+    /// How long publishing one tick's references and poses took (ms, median): the
+    /// last pose of a tick leaves this long after the first.
+    pub publish_tick_ms_p50: f64,
     /// p99 over (2 × the classic ping-pong's p99 + one control step): ≤ 1 meets
     /// the target.
     pub ratio_to_target: f64,
@@ -411,12 +414,16 @@ pub async fn bench_latency(
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
         let ticks = (seconds * rate_hz).round().max(1.0) as usize;
         let mut next = Instant::now();
+        let mut publish_ms = Vec::with_capacity(ticks);
         for _ in 0..ticks {
+            let t0 = Instant::now();
             publish(false).await?;
+            publish_ms.push(t0.elapsed().as_secs_f64() * 1e3);
             next += period;
             tokio::time::sleep_until(next.into()).await;
         }
         tokio::time::sleep(Duration::from_millis(500)).await;
+        let publish_p50 = quantile(&mut publish_ms, 0.5);
         let rss = rss_mib(agent.id());
         let _ = agent.kill();
         let _ = agent.wait();
@@ -458,6 +465,7 @@ pub async fn bench_latency(
             raw_burst_rtt_p50_ms: r(quantile(&mut burst, 0.5)),
             raw_burst_rtt_p99_ms: r(burst99),
             control_step_us: r(step_us),
+            publish_tick_ms_p50: r(publish_p50),
             ratio_to_target: r(p99 / (2.0 * rtt99 + step_us / 1e3)),
             ratio_to_burst_target: r(p99 / (2.0 * burst99 + n as f64 * step_us / 1e3)),
             agent_rss_mib: r(rss),
