@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The main job of socioform's README: the paper's scenario end to end, as a lab of
-# separate processes over Zenoh on this machine (sim-world, virtual-center, and
-# one agent per robot), at 4× speed. Outputs go to out/paper (or $1).
+# separate processes over Zenoh on this machine (sim-world rendering the overhead
+# camera, vlm-server localizing the robots' ArUco markers in its frames,
+# virtual-center, and one agent per robot), at 4× speed. Outputs go to out/paper
+# (or $1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-out/paper}"
