@@ -26,6 +26,9 @@ ROOT="$PWD"
 
 TIME_SCALE="${SOCIOFORM_TIME_SCALE:-2}"
 OUT_ROOT="${SOCIOFORM_TEST_OUT:-$ROOT/out/compose-test}"
+# Absolute: docker-compose reads a relative bind-mount source as a volume's name.
+mkdir -p "$OUT_ROOT"
+OUT_ROOT="$(cd "$OUT_ROOT" && pwd)"
 CASES="${SOCIOFORM_CASES:-paper disconnect pause kill lossy-link router}"
 FAULT_AT=12      # simulated s: every robot is walking then
 FAULT_WALL_S=5   # how long a fault lasts (wall s)
