@@ -16,7 +16,8 @@
 //! - when [`FinderParams::full_scan_every_s`] of stamp time have passed since the
 //!   last whole-frame search (a marker that comes into view, or a copy of a marker
 //!   held up elsewhere, is found within that time);
-//! - on the frame after a window lost its marker;
+//! - on the frame after a window lost its marker (whose window is still searched,
+//!   predicted on, for [`COAST_FRAMES`] frames);
 //! - when the stamps go backward or jump more than [`FinderParams::max_gap_s`]
 //!   (predictions would be guesses);
 //! - when nothing is tracked.
@@ -95,9 +96,19 @@ fn side_of(corners: &[(f64, f64); 4]) -> f64 {
 struct Seen {
     marker: i32,
     corners: [(f64, f64); 4],
+    /// The stamp of the frame the corners were found in.
+    at: f64,
     /// Pixels per second of its centre (zero until seen twice).
     velocity: (f64, f64),
+    /// Frames since, in which it was not found (its window is kept for
+    /// [`COAST_FRAMES`] of them).
+    missed: u32,
 }
+
+/// Frames a lost marker's window is still searched (predicted on by its velocity),
+/// beside the whole-frame search its loss asks for: a marker blurred or shaded for
+/// a frame or two is found again there.
+pub const COAST_FRAMES: u32 = 3;
 
 impl Seen {
     fn centre(&self) -> (f64, f64) {
@@ -250,8 +261,7 @@ impl Finder {
             self.need_full = false;
             (raws, Scan::Full)
         } else {
-            let dt = stamp - self.last_stamp.unwrap_or(stamp);
-            let windows = self.windows(dt, width, height);
+            let windows = self.windows(stamp, width, height);
             let mut raws = Vec::new();
             for w in &windows {
                 raws.extend(search_in(&mut self.window, &self.params, w, pixels, width)?);
@@ -267,6 +277,7 @@ impl Finder {
                 .copied()
                 .collect();
             for s in &missing {
+                let dt = stamp - s.at;
                 let moved = (s.velocity.0 * dt, s.velocity.1 * dt);
                 let Some(win) = self.window_around(&s.corners, moved, width, height) else {
                     continue;
@@ -284,10 +295,11 @@ impl Finder {
                     }
                 }
             }
+            // Markers lost in this frame for the first time.
             let lost = self
                 .seen
                 .iter()
-                .filter(|s| !raws.iter().any(|r| r.marker == s.marker))
+                .filter(|s| s.missed == 0 && !raws.iter().any(|r| r.marker == s.marker))
                 .count();
             if lost > 0 {
                 self.counts.lost += lost as u64;
@@ -295,22 +307,33 @@ impl Finder {
             }
             (raws, Scan::Windows(windows.len()))
         };
-        let dt = self.last_stamp.map(|l| stamp - l);
         let previous = std::mem::take(&mut self.seen);
         for r in raws.iter().filter(|r| keep(r.marker)) {
             let mut s = Seen {
                 marker: r.marker,
                 corners: r.corners,
+                at: stamp,
                 velocity: (0.0, 0.0),
+                missed: 0,
             };
             let mut before = previous.iter().filter(|p| p.marker == r.marker);
-            if let (Some(p), None, Some(dt)) = (before.next(), before.next(), dt) {
+            if let (Some(p), None) = (before.next(), before.next()) {
+                let dt = stamp - p.at;
                 if dt > 0.0 && dt <= self.params.max_gap_s {
                     let (a, b) = (p.centre(), s.centre());
                     s.velocity = ((b.0 - a.0) / dt, (b.1 - a.1) / dt);
                 }
             }
             self.seen.push(s);
+        }
+        // Markers not found in this frame keep their window for a few frames.
+        let max_gap = self.params.max_gap_s;
+        for mut p in previous {
+            let found = raws.iter().any(|r| r.marker == p.marker);
+            p.missed += 1;
+            if !found && keep(p.marker) && p.missed <= COAST_FRAMES && stamp - p.at <= max_gap {
+                self.seen.push(p);
+            }
         }
         self.size = Some((width, height));
         self.last_stamp = Some(stamp);
@@ -346,12 +369,13 @@ impl Finder {
         (win.x1 - win.x0 >= 8 && win.y1 - win.y0 >= 8).then_some(win)
     }
 
-    /// The windows of the markers seen, predicted `dt` seconds on.
-    fn windows(&self, dt: f64, width: u32, height: u32) -> Vec<Window> {
+    /// The windows of the markers seen, predicted on to `stamp`.
+    fn windows(&self, stamp: f64, width: u32, height: u32) -> Vec<Window> {
         let ws = self
             .seen
             .iter()
             .filter_map(|s| {
+                let dt = stamp - s.at;
                 let moved = (s.velocity.0 * dt, s.velocity.1 * dt);
                 self.window_around(&s.corners, moved, width, height)
             })
