@@ -5,8 +5,8 @@
 //! process follows.
 //!
 //! Each step of `dt` simulated seconds takes `dt / time_scale` wall seconds. At the
-//! start of step k the simulator publishes the clock, the truth and the poses of
-//! instant t_k; the agents answer with commands stamped `answers = t_k`; the
+//! start of step k the simulator publishes the clock, the poses (or the camera
+//! frame) and then the truth of instant t_k, through publishers declared once; the agents answer with commands stamped `answers = t_k`; the
 //! simulator waits for those answers within the step's wall time (it never waits
 //! longer), then walks every robot for dt with its newest command. A robot whose
 //! newest command is older than `cmd_timeout` stands, as its own safety layer would.
@@ -145,6 +145,7 @@ pub async fn run_live(
     let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
     let mut samples: Vec<Vec<(f64, f64, f64, f64)>> = vec![Vec::new(); ids.len()];
     let mut rng = SplitMix::new(opts.seed);
+    let publishers = InstantPublishers::declare(&bus, &keys, &world).await?;
     let mut vision = if opts.localization == "vision" {
         Some(crate::vision::LiveVision::start(&bus, &keys, &world, opts.seed).await?)
     } else {
@@ -163,7 +164,16 @@ pub async fn run_live(
     tracing::info!(robots = ids.len(), "waiting for the lab to gather");
     let mut interrupted = false;
     loop {
-        publish_instant(&bus, &keys, &world, &opts, &mut rng, false, vision.as_mut()).await?;
+        publish_instant(
+            &bus,
+            &publishers,
+            &world,
+            &opts,
+            &mut rng,
+            false,
+            vision.as_mut(),
+        )
+        .await?;
         let ready = inbox
             .lock()
             .map(|g| {
@@ -209,7 +219,16 @@ pub async fn run_live(
         let deadline = started + pace;
         let t = world.t;
         now_bits.store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
-        publish_instant(&bus, &keys, &world, &opts, &mut rng, true, vision.as_mut()).await?;
+        publish_instant(
+            &bus,
+            &publishers,
+            &world,
+            &opts,
+            &mut rng,
+            true,
+            vision.as_mut(),
+        )
+        .await?;
         // Wait for the answers to this instant, within the step's wall time.
         loop {
             let all = inbox
@@ -311,11 +330,46 @@ fn keep(world: &World, samples: &mut [Vec<(f64, f64, f64, f64)>]) {
     }
 }
 
-/// Publishes the clock, every robot's truth and (with truth localization) pose, and
-/// the round obstacles, for the world's current instant.
+/// The publishers of the keys sim-world puts every instant, declared once: cheaper
+/// per message than resolving each key at every put.
+struct InstantPublishers {
+    clock: zenoh::pubsub::Publisher<'static>,
+    /// Per robot, in the world's order: its truth and its pose.
+    robots: Vec<(
+        zenoh::pubsub::Publisher<'static>,
+        zenoh::pubsub::Publisher<'static>,
+    )>,
+    /// Per scenario obstacle, in the scenario's order.
+    obstacles: Vec<zenoh::pubsub::Publisher<'static>>,
+}
+
+impl InstantPublishers {
+    async fn declare(bus: &Bus, keys: &Keys, world: &World) -> anyhow::Result<Self> {
+        let mut robots = Vec::with_capacity(world.robots.len());
+        for r in &world.robots {
+            robots.push((
+                bus.publisher(&keys.sim_truth(r.id)).await?,
+                bus.publisher(&keys.robot_pose(r.id)).await?,
+            ));
+        }
+        let mut obstacles = Vec::with_capacity(world.scenario.obstacles.len());
+        for spec in &world.scenario.obstacles {
+            obstacles.push(bus.publisher(&keys.obstacle_pose(spec.id)).await?);
+        }
+        Ok(InstantPublishers {
+            clock: bus.publisher(&keys.sim_clock()).await?,
+            robots,
+            obstacles,
+        })
+    }
+}
+
+/// Publishes, for the world's current instant, the clock, then what the agents wait
+/// for (with truth localization every robot's pose and the round obstacles; with
+/// vision the camera frame), then every robot's truth.
 async fn publish_instant(
     bus: &Bus,
-    keys: &Keys,
+    publishers: &InstantPublishers,
     world: &World,
     opts: &LiveOptions,
     rng: &mut SplitMix,
@@ -323,8 +377,8 @@ async fn publish_instant(
     vision: Option<&mut crate::vision::LiveVision>,
 ) -> anyhow::Result<()> {
     let t = world.t;
-    bus.put(
-        &keys.sim_clock(),
+    bus.send(
+        &publishers.clock,
         &Clock {
             schema: SCHEMA,
             stamp: t,
@@ -333,10 +387,6 @@ async fn publish_instant(
         },
     )
     .await?;
-    for r in &world.robots {
-        let truth = r.truth(t);
-        bus.put(&keys.sim_truth(r.id), &truth).await?;
-    }
     let silent = opts
         .pose_outages
         .iter()
@@ -349,7 +399,7 @@ async fn publish_instant(
         }
     }
     if opts.localization == "truth" && !silent {
-        for r in &world.robots {
+        for (r, (_, pose_pub)) in world.robots.iter().zip(&publishers.robots) {
             let (nx, ny, nt) = if opts.pose_noise_m > 0.0 || opts.pose_noise_deg > 0.0 {
                 (
                     gauss(rng) * opts.pose_noise_m,
@@ -370,12 +420,17 @@ async fn publish_instant(
                 vy: r.perceived_velocity.y,
                 quality: 1.0,
             };
-            bus.put(&keys.robot_pose(r.id), &pose).await?;
+            bus.send(pose_pub, &pose).await?;
         }
         let every = (1.0 / world.scenario.dt).round().max(1.0) as u64;
         let k = (t / world.scenario.dt).round() as u64;
         if k % every == 0 || !running {
-            for (o, spec) in world.shapes().iter().zip(&world.scenario.obstacles) {
+            for ((o, spec), obstacle_pub) in world
+                .shapes()
+                .iter()
+                .zip(&world.scenario.obstacles)
+                .zip(&publishers.obstacles)
+            {
                 if let Obstacle::Circle { center, radius } = *o {
                     let m = ObstaclePose {
                         schema: SCHEMA,
@@ -385,10 +440,13 @@ async fn publish_instant(
                         y: center.y,
                         radius,
                     };
-                    bus.put(&keys.obstacle_pose(spec.id), &m).await?;
+                    bus.send(obstacle_pub, &m).await?;
                 }
             }
         }
+    }
+    for (r, (truth_pub, _)) in world.robots.iter().zip(&publishers.robots) {
+        bus.send(truth_pub, &r.truth(t)).await?;
     }
     Ok(())
 }
