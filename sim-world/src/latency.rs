@@ -23,6 +23,7 @@ use socioform_core::{Pose, Vec2};
 use socioform_net::clock::wall_now;
 use socioform_net::Bus;
 use socioform_wire::{encode, Keys, Reference, RobotPose, StepCmd, SCHEMA};
+use zenoh::Wait;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct LatencyLine {
@@ -99,25 +100,19 @@ async fn raw_round_trips(
     let b = zenoh::open(zenoh_config(None, Some(port))?)
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    // The echo answers in arrival order from one task, as an agent does.
-    let (echo_tx, mut echo_rx) = tokio::sync::mpsc::unbounded_channel::<Vec<u8>>();
-    let _pong = b
-        .declare_subscriber("bench/ping")
-        .callback(move |s| {
-            let _ = echo_tx.send(s.payload().to_bytes().into_owned());
-        })
-        .await
-        .map_err(|e| anyhow!("{e}"))?;
     let pong_pub = b
         .declare_publisher("bench/pong")
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    let echo = tokio::spawn(async move {
-        while let Some(bytes) = echo_rx.recv().await {
-            let _ = pong_pub.put(bytes).await;
-        }
-    });
+    // The echo answers in the subscriber's callback, as Zenoh's own z_pong does.
+    let _pong = b
+        .declare_subscriber("bench/ping")
+        .callback(move |s| {
+            let _ = pong_pub.put(s.payload().clone()).wait();
+        })
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(u64, Instant)>();
     let _ping = a
         .declare_subscriber("bench/pong")
@@ -182,7 +177,6 @@ async fn raw_round_trips(
             rtts.push((at - t0).as_secs_f64() * 1e3);
         }
     }
-    echo.abort();
     let _ = tokio::time::timeout(Duration::from_secs(2), a.close()).await;
     let _ = tokio::time::timeout(Duration::from_secs(2), b.close()).await;
     Ok(rtts)
