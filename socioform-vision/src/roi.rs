@@ -277,9 +277,7 @@ impl Finder {
                 .copied()
                 .collect();
             for s in &missing {
-                let dt = stamp - s.at;
-                let moved = (s.velocity.0 * dt, s.velocity.1 * dt);
-                let Some(win) = self.window_around(&s.corners, moved, width, height) else {
+                let Some(win) = self.predicted_window(s, stamp, width, height) else {
                     continue;
                 };
                 let found = search_in(&mut self.fallback, &self.params, &win, pixels, width)?;
@@ -369,16 +367,19 @@ impl Finder {
         (win.x1 - win.x0 >= 8 && win.y1 - win.y0 >= 8).then_some(win)
     }
 
+    /// The window of a marker seen, its corners moved on by its velocity to `stamp`.
+    fn predicted_window(&self, s: &Seen, stamp: f64, width: u32, height: u32) -> Option<Window> {
+        let dt = stamp - s.at;
+        let moved = (s.velocity.0 * dt, s.velocity.1 * dt);
+        self.window_around(&s.corners, moved, width, height)
+    }
+
     /// The windows of the markers seen, predicted on to `stamp`.
     fn windows(&self, stamp: f64, width: u32, height: u32) -> Vec<Window> {
         let ws = self
             .seen
             .iter()
-            .filter_map(|s| {
-                let dt = stamp - s.at;
-                let moved = (s.velocity.0 * dt, s.velocity.1 * dt);
-                self.window_around(&s.corners, moved, width, height)
-            })
+            .filter_map(|s| self.predicted_window(s, stamp, width, height))
             .collect();
         merge(ws)
     }
