@@ -6,10 +6,11 @@
 //!
 //! Each step of `dt` simulated seconds takes `dt / time_scale` wall seconds. At the
 //! start of step k the simulator publishes the clock, the poses (or the camera
-//! frame) and then the truth of instant t_k, through publishers declared once; the agents answer with commands stamped `answers = t_k`; the
-//! simulator waits for those answers within the step's wall time (it never waits
-//! longer), then walks every robot for dt with its newest command. A robot whose
-//! newest command is older than `cmd_timeout` stands, as its own safety layer would.
+//! frame) and then the truth of instant t_k, through publishers declared once;
+//! the agents answer with commands stamped `answers = t_k`; the simulator waits
+//! for those answers within the step's wall time (it never waits longer), then
+//! walks every robot for dt with its newest command. A robot whose newest command
+//! is older than `cmd_timeout` stands, as its own safety layer would.
 
 use std::collections::HashMap;
 use std::fs;
@@ -295,8 +296,8 @@ pub async fn run_live(
         tracing::warn!(t = world.t, "stopped by a signal; writing what was run");
     }
     let _ = bus
-        .put(
-            &keys.sim_clock(),
+        .send(
+            &publishers.clock,
             &Clock {
                 schema: SCHEMA,
                 stamp: world.t,
