@@ -340,8 +340,9 @@ struct InstantPublishers {
         zenoh::pubsub::Publisher<'static>,
         zenoh::pubsub::Publisher<'static>,
     )>,
-    /// Per scenario obstacle, in the scenario's order.
-    obstacles: Vec<zenoh::pubsub::Publisher<'static>>,
+    /// Per scenario obstacle, in the scenario's order; only the round ones are
+    /// published (walls are known from the scenario).
+    obstacles: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
 }
 
 impl InstantPublishers {
@@ -355,7 +356,10 @@ impl InstantPublishers {
         }
         let mut obstacles = Vec::with_capacity(world.scenario.obstacles.len());
         for spec in &world.scenario.obstacles {
-            obstacles.push(bus.publisher(&keys.obstacle_pose(spec.id)).await?);
+            obstacles.push(match spec.shape {
+                Obstacle::Circle { .. } => Some(bus.publisher(&keys.obstacle_pose(spec.id)).await?),
+                Obstacle::Wall { .. } => None,
+            });
         }
         Ok(InstantPublishers {
             clock: bus.publisher(&keys.sim_clock()).await?,
@@ -432,7 +436,9 @@ async fn publish_instant(
                 .zip(&world.scenario.obstacles)
                 .zip(&publishers.obstacles)
             {
-                if let Obstacle::Circle { center, radius } = *o {
+                if let (Obstacle::Circle { center, radius }, Some(obstacle_pub)) =
+                    (*o, obstacle_pub)
+                {
                     let m = ObstaclePose {
                         schema: SCHEMA,
                         stamp: t,
