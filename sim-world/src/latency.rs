@@ -2,11 +2,14 @@
 //! bench-latency`): this process publishes, at a rate, a reference and a pose for
 //! each of N robots; one `agent --ids 1-N` process answers each pose with a
 //! command; the latency is the time from publishing a pose until the command that
-//! answers it arrives here. The baselines, measured in the same run, are raw Zenoh
-//! round trips between two sessions over loopback TCP with a payload of the same
-//! size: the classic ping-pong (one message in flight), and the ping-pong in the
-//! run's own pattern (N messages put back to back every tick, each echoed as it
-//! arrives), each plus the control steps' own time.
+//! answers it arrives here. The baselines, measured in the same run and in turns
+//! with it, are raw Zenoh round trips between this process and a `bench-pong`
+//! process over loopback TCP with a payload of the same size, echoed in the
+//! subscriber's callback as Zenoh's `z_pong` does: the classic ping-pong (one
+//! message in flight, 2 ms apart), the ping-pong of one message per tick at the
+//! run's rate, and the ping-pong in the run's own pattern (N messages put back to
+//! back every tick, each echoed as it arrives), each plus the control steps' own
+//! time.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -25,17 +28,28 @@ use socioform_net::Bus;
 use socioform_wire::{encode, Keys, Reference, RobotPose, StepCmd, SCHEMA};
 use zenoh::Wait;
 
+/// How long one turn of the run, and of each baseline, lasts.
+const SEGMENT_SECONDS: f64 = 2.0;
+/// The classic ping-pong: this many pings over the run, this far apart.
+const CLASSIC_PINGS: usize = 2000;
+const CLASSIC_PERIOD: Duration = Duration::from_millis(2);
+
 #[derive(Debug, Clone, Serialize)]
 pub struct LatencyLine {
     pub bench: &'static str,
     pub robots: usize,
     pub rate_hz: f64,
+    /// The turns the run and each baseline took (see `SEGMENT_SECONDS`).
+    pub segments: usize,
     pub samples: usize,
     pub lost: usize,
     pub p50_ms: f64,
     pub p99_ms: f64,
     pub raw_rtt_p50_ms: f64,
     pub raw_rtt_p99_ms: f64,
+    /// The raw round trip of one message per tick at the run's rate.
+    pub raw_rate_rtt_p50_ms: f64,
+    pub raw_rate_rtt_p99_ms: f64,
     /// The raw round trip in this run's pattern: `robots` messages per tick.
     pub raw_burst_rtt_p50_ms: f64,
     pub raw_burst_rtt_p99_ms: f64,
@@ -46,6 +60,10 @@ pub struct LatencyLine {
     /// p99 over (2 × the classic ping-pong's p99 + one control step): ≤ 1 meets
     /// the target.
     pub ratio_to_target: f64,
+    /// p99 over (2 × the one-message-per-tick ping-pong's p99 + one control
+    /// step): the same target with the baseline's threads as idle between ticks as
+    /// the run's.
+    pub ratio_to_rate_target: f64,
     /// p99 over (2 × the same-pattern ping-pong's p99 + `robots` control steps,
     /// since one agent process answers the whole tick): ≤ 1 meets the target
     /// against a baseline under the same load.
@@ -83,20 +101,12 @@ fn free_port() -> anyhow::Result<u16> {
         .port())
 }
 
-/// Raw Zenoh round trips between two sessions in this process, in the lab's
-/// message pattern: every `period`, `burst` pings of `payload` bytes are put one
-/// after the other, and the other session echoes each one as it arrives. With
-/// `burst = 1` this is the classic ping-pong. Returns every round trip (ms).
-async fn raw_round_trips(
-    payload: usize,
-    burst: usize,
-    period: Duration,
-    ticks: usize,
-) -> anyhow::Result<Vec<f64>> {
-    let port = free_port()?;
-    let a = zenoh::open(zenoh_config(Some(port), None)?)
-        .await
-        .map_err(|e| anyhow!("{e}"))?;
+/// The echo side of the raw baseline, run as its own process (`sim-world
+/// bench-pong`), as Zenoh's `z_pong` is: a peer that connects to `port` on
+/// loopback and puts every `bench/ping` it hears back on `bench/pong` from the
+/// subscriber's callback. It stops when its standard input closes (the benchmark
+/// ended or died).
+pub async fn pong(port: u16) -> anyhow::Result<()> {
     let b = zenoh::open(zenoh_config(None, Some(port))?)
         .await
         .map_err(|e| anyhow!("{e}"))?;
@@ -105,7 +115,6 @@ async fn raw_round_trips(
         .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    // The echo answers in the subscriber's callback, as Zenoh's own z_pong does.
     let _pong = b
         .declare_subscriber("bench/ping")
         .callback(move |s| {
@@ -113,73 +122,154 @@ async fn raw_round_trips(
         })
         .await
         .map_err(|e| anyhow!("{e}"))?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(u64, Instant)>();
-    let _ping = a
-        .declare_subscriber("bench/pong")
-        .callback(move |s| {
-            let at = Instant::now();
-            let bytes = s.payload().to_bytes();
-            if let Some(tag) = bytes.get(..8).and_then(|b| b.try_into().ok()) {
-                let _ = tx.send((u64::from_le_bytes(tag), at));
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("{e}"))?;
-    let ping_pub = a
-        .declare_publisher("bench/ping")
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .await
-        .map_err(|e| anyhow!("{e}"))?;
-    let body = |tag: u64| {
-        let mut v = vec![b'x'; payload.max(8)];
-        v[..8].copy_from_slice(&tag.to_le_bytes());
-        v
-    };
-    // Wait until the two sessions hear each other.
-    let ready = Instant::now() + Duration::from_secs(10);
-    loop {
-        ping_pub
-            .put(body(u64::MAX))
+    tokio::task::spawn_blocking(|| {
+        let mut sink = Vec::new();
+        let _ = std::io::Read::read_to_end(&mut std::io::stdin(), &mut sink);
+    })
+    .await?;
+    let _ = tokio::time::timeout(Duration::from_secs(2), b.close()).await;
+    Ok(())
+}
+
+/// The ping side of the raw baseline: a session in this process and a `bench-pong`
+/// process, two Zenoh peers over loopback TCP, kept open for the whole run so
+/// that its segments interleave with the lab's.
+struct RawPing {
+    session: zenoh::Session,
+    ping_pub: zenoh::pubsub::Publisher<'static>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+    rx: tokio::sync::mpsc::UnboundedReceiver<(u64, Instant)>,
+    payload: usize,
+    next_tag: u64,
+    pong: std::process::Child,
+}
+
+impl RawPing {
+    async fn open(payload: usize) -> anyhow::Result<Self> {
+        let port = free_port()?;
+        let session = zenoh::open(zenoh_config(Some(port), None)?)
             .await
             .map_err(|e| anyhow!("{e}"))?;
-        if tokio::time::timeout(Duration::from_millis(100), rx.recv())
+        let pong = std::process::Command::new(std::env::current_exe()?)
+            .args(["bench-pong", "--port", &port.to_string()])
+            .env("RUST_LOG", "warn")
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .context("start the bench-pong process")?;
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel::<(u64, Instant)>();
+        let _sub = session
+            .declare_subscriber("bench/pong")
+            .callback(move |s| {
+                let at = Instant::now();
+                let bytes = s.payload().to_bytes();
+                if let Some(tag) = bytes.get(..8).and_then(|b| b.try_into().ok()) {
+                    let _ = tx.send((u64::from_le_bytes(tag), at));
+                }
+            })
             .await
-            .is_ok()
-        {
-            break;
+            .map_err(|e| anyhow!("{e}"))?;
+        let ping_pub = session
+            .declare_publisher("bench/ping")
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        let mut raw = RawPing {
+            session,
+            ping_pub,
+            _sub,
+            rx,
+            payload,
+            next_tag: 0,
+            pong,
+        };
+        // Wait until the pong process answers.
+        let ready = Instant::now() + Duration::from_secs(10);
+        loop {
+            raw.put(u64::MAX).await?;
+            if tokio::time::timeout(Duration::from_millis(100), raw.rx.recv())
+                .await
+                .is_ok()
+            {
+                break;
+            }
+            if let Some(status) = raw.pong.try_wait()? {
+                anyhow::bail!("bench-pong exited ({status})");
+            }
+            anyhow::ensure!(
+                Instant::now() < ready,
+                "the ping-pong sessions did not connect within 10 s"
+            );
         }
-        anyhow::ensure!(
-            Instant::now() < ready,
-            "the ping-pong sessions did not connect"
-        );
+        Ok(raw)
     }
-    while rx.try_recv().is_ok() {}
-    let mut sent: HashMap<u64, Instant> = HashMap::with_capacity(burst * ticks);
-    let mut rtts = Vec::with_capacity(burst * ticks);
-    let mut next = Instant::now();
-    for tick in 0..ticks {
-        for i in 0..burst {
-            let tag = (tick * burst + i) as u64;
-            sent.insert(tag, Instant::now());
-            ping_pub.put(body(tag)).await.map_err(|e| anyhow!("{e}"))?;
-        }
-        next += period;
-        // Collect the answers that arrive until the next tick.
-        while let Ok(Some((tag, at))) = tokio::time::timeout_at(next.into(), rx.recv()).await {
-            if let Some(t0) = sent.remove(&tag) {
-                rtts.push((at - t0).as_secs_f64() * 1e3);
+
+    async fn put(&self, tag: u64) -> anyhow::Result<()> {
+        let mut v = vec![b'x'; self.payload.max(8)];
+        v[..8].copy_from_slice(&tag.to_le_bytes());
+        self.ping_pub.put(v).await.map_err(|e| anyhow!("{e}"))
+    }
+
+    /// One segment: every `period`, `burst` pings are put one after the other and
+    /// each is echoed as it arrives (`burst = 1` is the classic ping-pong). The
+    /// first `warm` ticks are not recorded. Returns every round trip (ms).
+    async fn round_trips(
+        &mut self,
+        burst: usize,
+        period: Duration,
+        ticks: usize,
+        warm: usize,
+    ) -> anyhow::Result<Vec<f64>> {
+        while self.rx.try_recv().is_ok() {}
+        let mut sent: HashMap<u64, Instant> = HashMap::with_capacity(burst * 2);
+        let mut rtts = Vec::with_capacity(burst * ticks);
+        let mut next = Instant::now();
+        for tick in 0..warm + ticks {
+            for _ in 0..burst {
+                let tag = self.next_tag;
+                self.next_tag += 1;
+                if tick >= warm {
+                    sent.insert(tag, Instant::now());
+                }
+                self.put(tag).await?;
+            }
+            next += period;
+            // Collect the answers that arrive until the next tick.
+            while let Ok(Some((tag, at))) =
+                tokio::time::timeout_at(next.into(), self.rx.recv()).await
+            {
+                if let Some(t0) = sent.remove(&tag) {
+                    rtts.push((at - t0).as_secs_f64() * 1e3);
+                }
             }
         }
-    }
-    let last = Instant::now() + Duration::from_millis(500);
-    while let Ok(Some((tag, at))) = tokio::time::timeout_at(last.into(), rx.recv()).await {
-        if let Some(t0) = sent.remove(&tag) {
-            rtts.push((at - t0).as_secs_f64() * 1e3);
+        let last = Instant::now() + Duration::from_millis(500);
+        while !sent.is_empty() {
+            match tokio::time::timeout_at(last.into(), self.rx.recv()).await {
+                Ok(Some((tag, at))) => {
+                    if let Some(t0) = sent.remove(&tag) {
+                        rtts.push((at - t0).as_secs_f64() * 1e3);
+                    }
+                }
+                _ => break,
+            }
         }
+        Ok(rtts)
     }
-    let _ = tokio::time::timeout(Duration::from_secs(2), a.close()).await;
-    let _ = tokio::time::timeout(Duration::from_secs(2), b.close()).await;
-    Ok(rtts)
+
+    async fn close(mut self) {
+        let _ = tokio::time::timeout(Duration::from_secs(2), self.session.close()).await;
+        drop(self.pong.stdin.take());
+        let deadline = Instant::now() + Duration::from_secs(3);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.pong.try_wait() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let _ = self.pong.kill();
+        let _ = self.pong.wait();
+    }
 }
 
 /// Median time of one control step with 3 neighbours and 1 obstacle (µs).
@@ -327,6 +417,10 @@ pub async fn bench_latency(
             .arg("--scenario")
             .arg(&scenario_path)
             .args(["--ids", &format!("1-{n}"), "--rate", "1000"])
+            // Idle through the baselines' turns without calling its robots blind.
+            .args(["--pose-timeout", "30", "--other-pose-timeout", "30"])
+            .args(["--other-pose-forget", "30", "--reference-timeout", "30"])
+            .args(["--neighbour-timeout", "30"])
             .args([
                 "--connect",
                 &format!("tcp/127.0.0.1:{port}"),
@@ -406,24 +500,6 @@ pub async fn bench_latency(
         }
         latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
-        let ticks = (seconds * rate_hz).round().max(1.0) as usize;
-        let mut next = Instant::now();
-        let mut publish_ms = Vec::with_capacity(ticks);
-        for _ in 0..ticks {
-            let t0 = Instant::now();
-            publish(false).await?;
-            publish_ms.push(t0.elapsed().as_secs_f64() * 1e3);
-            next += period;
-            tokio::time::sleep_until(next.into()).await;
-        }
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        let publish_p50 = quantile(&mut publish_ms, 0.5);
-        let rss = rss_mib(agent.id());
-        let _ = agent.kill();
-        let _ = agent.wait();
-        let lost = sent.lock().map_err(|_| anyhow!("lock"))?.len();
-        let mut l = latencies.lock().map_err(|_| anyhow!("lock"))?.clone();
-        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
         let sample = RobotPose {
             schema: SCHEMA,
             stamp: wall_now(),
@@ -435,32 +511,79 @@ pub async fn bench_latency(
             vy: 0.0,
             quality: 1.0,
         };
-        let payload = encode(&sample).len();
-        // Baselines in the same run: the classic ping-pong (one message at a time,
-        // 2 ms apart), and the ping-pong in this run's pattern (n messages per tick
-        // at the rate, as many ticks as the run).
-        let mut single = raw_round_trips(payload, 1, Duration::from_millis(2), 2000).await?;
-        let mut burst = raw_round_trips(payload, n, period, ticks).await?;
+        let mut raw = RawPing::open(encode(&sample).len()).await?;
+        // The run and its baselines take turns, one segment of each at a time,
+        // so that a change in the machine's load falls on all of them alike. The
+        // agent sits idle (its pose timeout is longer than a turn) while the
+        // baselines run, and the first tick of every segment is not recorded.
+        let ticks = (seconds * rate_hz).round().max(1.0) as usize;
+        let segment = ((SEGMENT_SECONDS * rate_hz).round() as usize).clamp(1, ticks);
+        let segments = ticks.div_ceil(segment);
+        let classic_per_segment = CLASSIC_PINGS.div_ceil(segments);
+        let mut publish_ms = Vec::with_capacity(ticks);
+        let (mut single, mut at_rate, mut burst) = (Vec::new(), Vec::new(), Vec::new());
+        let mut lost = 0;
+        for k in 0..segments {
+            let these = segment.min(ticks - k * segment);
+            let mut next = Instant::now();
+            for tick in 0..=these {
+                let t0 = Instant::now();
+                publish(tick == 0).await?;
+                if tick > 0 {
+                    publish_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+                }
+                next += period;
+                tokio::time::sleep_until(next.into()).await;
+            }
+            // Let the segment's last answers arrive before the baselines start.
+            let last = Instant::now() + Duration::from_millis(500);
+            while Instant::now() < last && !sent.lock().map_err(|_| anyhow!("lock"))?.is_empty() {
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            {
+                let mut g = sent.lock().map_err(|_| anyhow!("lock"))?;
+                lost += g.len();
+                g.clear();
+            }
+            single.extend(
+                raw.round_trips(1, CLASSIC_PERIOD, classic_per_segment, 1)
+                    .await?,
+            );
+            at_rate.extend(raw.round_trips(1, period, these, 1).await?);
+            burst.extend(raw.round_trips(n, period, these, 1).await?);
+        }
+        raw.close().await;
+        let publish_p50 = quantile(&mut publish_ms, 0.5);
+        let rss = rss_mib(agent.id());
+        let _ = agent.kill();
+        let _ = agent.wait();
+        let mut l = latencies.lock().map_err(|_| anyhow!("lock"))?.clone();
+        let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
         let p50 = quantile(&mut l, 0.5);
         let p99 = quantile(&mut l, 0.99);
         let rtt99 = quantile(&mut single, 0.99);
+        let rate99 = quantile(&mut at_rate, 0.99);
         let burst99 = quantile(&mut burst, 0.99);
         let r = |v: f64| (v * 1000.0).round() / 1000.0;
         lines.push(LatencyLine {
             bench: "latency",
             robots: n,
             rate_hz,
+            segments,
             samples: l.len(),
             lost,
             p50_ms: r(p50),
             p99_ms: r(p99),
             raw_rtt_p50_ms: r(quantile(&mut single, 0.5)),
             raw_rtt_p99_ms: r(rtt99),
+            raw_rate_rtt_p50_ms: r(quantile(&mut at_rate, 0.5)),
+            raw_rate_rtt_p99_ms: r(rate99),
             raw_burst_rtt_p50_ms: r(quantile(&mut burst, 0.5)),
             raw_burst_rtt_p99_ms: r(burst99),
             control_step_us: r(step_us),
             publish_tick_ms_p50: r(publish_p50),
             ratio_to_target: r(p99 / (2.0 * rtt99 + step_us / 1e3)),
+            ratio_to_rate_target: r(p99 / (2.0 * rate99 + step_us / 1e3)),
             ratio_to_burst_target: r(p99 / (2.0 * burst99 + n as f64 * step_us / 1e3)),
             agent_rss_mib: r(rss),
         });

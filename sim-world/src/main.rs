@@ -113,6 +113,13 @@ enum Command {
         #[arg(long)]
         agent: Option<PathBuf>,
     },
+    /// The echo side of bench-latency's raw baseline (started by it)
+    #[command(hide = true)]
+    BenchPong {
+        /// The benchmark's loopback port to connect to
+        #[arg(long)]
+        port: u16,
+    },
     /// The hall benchmark: one JSON line per size on standard output
     Bench {
         /// Robot counts, comma separated
@@ -333,6 +340,13 @@ fn main() -> ExitCode {
                 println!("{}", serde_json::to_string(&l)?);
             }
             Ok(())
+        })(),
+        Command::BenchPong { port } => (|| {
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()?;
+            rt.block_on(sim_world::latency::pong(port))
         })(),
         Command::Bench {
             agents,

@@ -1,0 +1,54 @@
+//! `sim-world bench-latency` end to end: it starts an agent process and a
+//! `bench-pong` process, measures every pose it registers (answered or lost) and
+//! all three raw baselines, and stops its children. Only counts and the shape of
+//! the line are checked here; the figures themselves are the benchmark's to
+//! report (tests never judge wall-clock times).
+
+use std::process::Command;
+
+#[test]
+fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
+    let robots = 3;
+    let out = Command::new(socioform_tests::binary("sim-world"))
+        .args(["bench-latency", "--robots", &robots.to_string()])
+        .args(["--rate", "10", "--seconds", "3"])
+        .output()
+        .expect("run sim-world bench-latency");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "bench-latency failed: {stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines.len(), 1, "one JSON line per robot count: {stdout}");
+    let v: serde_json::Value = serde_json::from_str(lines[0]).expect("a JSON line");
+    let int = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
+    let num = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
+    assert_eq!(int("robots"), robots);
+    // 3 s at 10 Hz in turns of 2 s: two turns, 30 ticks of 3 poses each.
+    assert_eq!(int("segments"), 2);
+    let (samples, lost) = (int("samples"), int("lost"));
+    assert_eq!(
+        samples + lost,
+        30 * robots,
+        "every registered pose is answered or counted lost"
+    );
+    assert!(lost * 10 <= samples + lost, "most poses answered: {v}");
+    for k in [
+        "p50_ms",
+        "p99_ms",
+        "raw_rtt_p50_ms",
+        "raw_rtt_p99_ms",
+        "raw_rate_rtt_p50_ms",
+        "raw_rate_rtt_p99_ms",
+        "raw_burst_rtt_p50_ms",
+        "raw_burst_rtt_p99_ms",
+        "ratio_to_target",
+        "ratio_to_rate_target",
+        "ratio_to_burst_target",
+        "agent_rss_mib",
+    ] {
+        let x = num(k);
+        assert!(x.is_finite() && x > 0.0, "{k} = {x} in {v}");
+    }
+    assert!(num("p99_ms") >= num("p50_ms"));
+    assert!(num("raw_rtt_p99_ms") >= num("raw_rtt_p50_ms"));
+}
