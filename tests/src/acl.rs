@@ -110,33 +110,22 @@ impl AclLab {
     /// A client session of the test holding `user`'s identity, or none (`None`):
     /// `Err` if Zenoh refuses to open it.
     pub async fn session(&self, user: Option<&str>) -> Result<zenoh::Session, String> {
-        let mut c = zenoh::Config::default();
-        let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-            c.insert_json5(k, v).unwrap_or_else(|e| panic!("{k}: {e}"))
-        };
-        set(&mut c, "mode", "\"client\"");
-        set(
-            &mut c,
+        let mut settings = vec![(
             "connect/endpoints",
-            &format!("[\"tcp/127.0.0.1:{}\"]", self.port),
-        );
-        set(&mut c, "scouting/multicast/enabled", "false");
+            format!("[\"tcp/127.0.0.1:{}\"]", self.port),
+        )];
         if let Some(user) = user {
             let i = self
                 .acl
                 .identity(user)
                 .unwrap_or_else(|| panic!("no identity {user}"));
-            set(
-                &mut c,
-                "transport/auth/usrpwd/user",
-                &format!("{:?}", i.user),
-            );
-            set(
-                &mut c,
+            settings.push(("transport/auth/usrpwd/user", format!("{:?}", i.user)));
+            settings.push((
                 "transport/auth/usrpwd/password",
-                &format!("{:?}", i.password),
-            );
+                format!("{:?}", i.password),
+            ));
         }
+        let c = crate::zenoh_config("client", &settings);
         zenoh::open(c).await.map_err(|e| e.to_string())
     }
 

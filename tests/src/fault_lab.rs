@@ -310,19 +310,17 @@ impl FaultLab {
 
     /// A Zenoh client session of this lab's.
     pub async fn session(&self) -> zenoh::Session {
-        let mut c = zenoh::Config::default();
-        let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-            c.insert_json5(k, v).unwrap_or_else(|e| panic!("{k}: {e}"))
-        };
-        set(&mut c, "mode", "\"client\"");
-        set(
-            &mut c,
-            "connect/endpoints",
-            &format!("[\"tcp/127.0.0.1:{}\"]", self.router_port),
+        let c = crate::zenoh_config(
+            "client",
+            &[
+                (
+                    "connect/endpoints",
+                    format!("[\"tcp/127.0.0.1:{}\"]", self.router_port),
+                ),
+                ("transport/link/tx/lease", "1000".into()),
+                ("transport/link/tx/keep_alive", "4".into()),
+            ],
         );
-        set(&mut c, "scouting/multicast/enabled", "false");
-        set(&mut c, "transport/link/tx/lease", "1000");
-        set(&mut c, "transport/link/tx/keep_alive", "4");
         zenoh::open(c)
             .await
             .unwrap_or_else(|e| panic!("open session: {e}"))

@@ -163,6 +163,24 @@ pub fn free_port() -> u16 {
         .unwrap_or_else(|e| panic!("no free port: {e}"))
 }
 
+/// A Zenoh configuration for a test's own session on loopback: `mode`, multicast
+/// scouting off, and the given settings (JSON5 values) on top.
+pub fn zenoh_config(mode: &str, settings: &[(&str, String)]) -> zenoh::Config {
+    let mut c = zenoh::Config::default();
+    let mode = format!("{mode:?}");
+    let base = [
+        ("mode", mode.as_str()),
+        ("scouting/multicast/enabled", "false"),
+    ];
+    for (k, v) in base
+        .into_iter()
+        .chain(settings.iter().map(|(k, v)| (*k, v.as_str())))
+    {
+        c.insert_json5(k, v).unwrap_or_else(|e| panic!("{k}: {e}"));
+    }
+    c
+}
+
 /// A live lab started process by process (as `lab up` does), for tests that need
 /// to reach into it: kill an agent, restart it, listen in. Everything is killed on
 /// drop.
@@ -280,18 +298,16 @@ impl LiveLab {
 
     /// A Zenoh session of this lab's, for listening in.
     pub async fn session(&self) -> zenoh::Session {
-        let mut c = zenoh::Config::default();
-        let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-            c.insert_json5(k, v).unwrap_or_else(|e| panic!("{k}: {e}"))
-        };
-        set(&mut c, "mode", "\"peer\"");
-        set(
-            &mut c,
-            "connect/endpoints",
-            &format!("[\"tcp/127.0.0.1:{}\"]", self.port),
+        let c = zenoh_config(
+            "peer",
+            &[
+                (
+                    "connect/endpoints",
+                    format!("[\"tcp/127.0.0.1:{}\"]", self.port),
+                ),
+                ("listen/endpoints", "[\"tcp/127.0.0.1:0\"]".into()),
+            ],
         );
-        set(&mut c, "listen/endpoints", "[\"tcp/127.0.0.1:0\"]");
-        set(&mut c, "scouting/multicast/enabled", "false");
         zenoh::open(c)
             .await
             .unwrap_or_else(|e| panic!("open session: {e}"))

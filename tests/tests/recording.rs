@@ -245,14 +245,10 @@ async fn replay_republishes_every_recorded_message() {
     assert!(want.len() > 100);
 
     let port = socioform_tests::free_port();
-    let mut c = zenoh::Config::default();
-    for (k, v) in [
-        ("mode", "\"peer\"".to_string()),
-        ("listen/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]")),
-        ("scouting/multicast/enabled", "false".to_string()),
-    ] {
-        c.insert_json5(k, &v).expect("config");
-    }
+    let c = socioform_tests::zenoh_config(
+        "peer",
+        &[("listen/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]"))],
+    );
     let session = zenoh::open(c).await.expect("open session");
     let got = Arc::new(Mutex::new(Vec::new()));
     let g = got.clone();

@@ -37,17 +37,10 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
     let out = scratch("vlm-bad-frames");
 
     // This test's session listens; vlm-server connects to it.
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-        c.insert_json5(k, v).unwrap_or_else(|e| panic!("{k}: {e}"))
-    };
-    set(&mut c, "mode", "\"peer\"");
-    set(
-        &mut c,
-        "listen/endpoints",
-        &format!("[\"tcp/127.0.0.1:{port}\"]"),
+    let c = socioform_tests::zenoh_config(
+        "peer",
+        &[("listen/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]"))],
     );
-    set(&mut c, "scouting/multicast/enabled", "false");
     let session = zenoh::open(c).await.expect("open session");
 
     let poses: Arc<Mutex<Vec<(u32, f64, bool)>>> = Arc::default();
