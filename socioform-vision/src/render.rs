@@ -56,6 +56,18 @@ pub struct Thing {
 }
 
 impl Thing {
+    /// A robot of the paper's body (0.2 m radius) standing still at `position`,
+    /// wearing `marker` facing `heading`.
+    pub fn standing_robot(marker: u32, position: Vec2, heading: f64) -> Thing {
+        Thing {
+            marker: Some(marker),
+            position,
+            heading,
+            velocity: Vec2::zeros(),
+            kind: Kind::Robot { body_radius: 0.2 },
+        }
+    }
+
     /// Height of its marker above the floor (m).
     pub fn marker_height(&self, spec: &CameraSpec) -> f64 {
         match self.kind {
@@ -348,13 +360,7 @@ mod tests {
             ..spec()
         };
         let mut r = Renderer::new(spec, 1).expect("renderer");
-        let t = Thing {
-            marker: Some(3),
-            position: Vec2::new(2.0, 1.0),
-            heading: 0.4,
-            velocity: Vec2::zeros(),
-            kind: Kind::Robot { body_radius: 0.2 },
-        };
+        let t = Thing::standing_robot(3, Vec2::new(2.0, 1.0), 0.4);
         let img = r.render(&[t]);
         let c = marker_corners(&spec, &t).expect("in front");
         let w = spec.camera.width as usize;

@@ -6,17 +6,11 @@ use socioform_core::scenario::{CameraEntry, CameraSpec};
 use socioform_core::Vec2;
 use socioform_vision::bench::scene;
 use socioform_vision::detect::{Detector, Raw};
-use socioform_vision::render::{Kind, Renderer, Thing};
+use socioform_vision::render::{Renderer, Thing};
 use socioform_vision::roi::{Finder, FinderParams, Scan};
 
 fn robot(marker: u32, x: f64, y: f64, heading: f64) -> Thing {
-    Thing {
-        marker: Some(marker),
-        position: Vec2::new(x, y),
-        heading,
-        velocity: Vec2::zeros(),
-        kind: Kind::Robot { body_radius: 0.2 },
-    }
+    Thing::standing_robot(marker, Vec2::new(x, y), heading)
 }
 
 fn ids(raws: &[Raw]) -> Vec<i32> {

@@ -13,13 +13,7 @@ use socioform_wire::camera::{encode_frame, Frame, FRAME_ENCODING};
 use socioform_wire::{decode, ObstaclePose, RobotPose};
 
 fn robot(marker: u32, x: f64, y: f64, heading: f64) -> Thing {
-    Thing {
-        marker: Some(marker),
-        position: Vec2::new(x, y),
-        heading,
-        velocity: Vec2::zeros(),
-        kind: Kind::Robot { body_radius: 0.2 },
-    }
+    Thing::standing_robot(marker, Vec2::new(x, y), heading)
 }
 
 /// vlm-server, fed frames with markers missing, cut by the image's border,
