@@ -177,14 +177,15 @@ impl LabAcl {
             "scouting": { "multicast": { "enabled": false } },
             "transport": {
                 "link": { "tx": { "lease": crate::args::LEASE_MS, "keep_alive": 4 } },
+                "unicast": { "open_timeout": crate::args::OPEN_TIMEOUT_MS },
                 "auth": { "usrpwd": { "dictionary_file": dictionary.display().to_string() } },
             },
             "access_control": self.access_control(ns),
         })
     }
 
-    /// A client's configuration for one identity: client mode, the lease, its user
-    /// and password.
+    /// A client's configuration for one identity: client mode, the lease and the
+    /// open timeout, its user and password.
     pub fn client_config(&self, user: &str) -> Option<Value> {
         let i = self.identity(user)?;
         Some(json!({
@@ -192,6 +193,7 @@ impl LabAcl {
             "scouting": { "multicast": { "enabled": false } },
             "transport": {
                 "link": { "tx": { "lease": crate::args::LEASE_MS, "keep_alive": 4 } },
+                "unicast": { "open_timeout": crate::args::OPEN_TIMEOUT_MS },
                 "auth": { "usrpwd": { "user": i.user, "password": i.password } },
             },
         }))

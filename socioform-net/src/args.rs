@@ -44,6 +44,12 @@ pub struct ZenohArgs {
 /// a lab wants to know within a second that a robot's link is gone.
 pub const LEASE_MS: u64 = 1000;
 
+/// How long a link's opening handshake may take (ms). Zenoh's default is 10 s: a
+/// handshake sent into a link that had gone silent (a hung switch, a Wi-Fi dead
+/// spot) is lost, and the session tries again only after this long. On a lab's
+/// network a handshake takes milliseconds.
+pub const OPEN_TIMEOUT_MS: u64 = 2000;
+
 impl ZenohArgs {
     /// The keys under the chosen namespace.
     pub fn keys(&self) -> anyhow::Result<Keys> {
@@ -60,6 +66,11 @@ impl ZenohArgs {
                 let mut c = zenoh::Config::default();
                 set(&mut c, "transport/link/tx/lease", &LEASE_MS.to_string())?;
                 set(&mut c, "transport/link/tx/keep_alive", "4")?;
+                set(
+                    &mut c,
+                    "transport/unicast/open_timeout",
+                    &OPEN_TIMEOUT_MS.to_string(),
+                )?;
                 c
             }
         };
@@ -106,4 +117,45 @@ fn set(c: &mut zenoh::Config, key: &str, value: &str) -> anyhow::Result<()> {
 fn json_list(items: &[String]) -> String {
     let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
     format!("[{}]", quoted.join(","))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+    }
+
+    fn config(args: &[&str]) -> zenoh::Config {
+        let cli = Cli::try_parse_from(std::iter::once("test").chain(args.iter().copied()))
+            .expect("arguments parse");
+        cli.zenoh.config().expect("a valid Zenoh configuration")
+    }
+
+    fn get(c: &zenoh::Config, key: &str) -> String {
+        c.get_json(key).unwrap_or_else(|e| panic!("{key}: {e}"))
+    }
+
+    #[test]
+    fn the_default_config_notices_a_silent_link_and_retries_a_lost_handshake_quickly() {
+        let c = config(&[]);
+        assert_eq!(get(&c, "transport/link/tx/lease"), LEASE_MS.to_string());
+        assert_eq!(
+            get(&c, "transport/unicast/open_timeout"),
+            OPEN_TIMEOUT_MS.to_string()
+        );
+        let c = config(&["--cfg", "transport/unicast/open_timeout:5000"]);
+        assert_eq!(get(&c, "transport/unicast/open_timeout"), "5000");
+    }
+
+    #[test]
+    fn a_cfg_without_a_colon_is_refused_with_its_text() {
+        let cli = Cli::try_parse_from(["test", "--cfg", "transport/link/tx/lease"]).expect("parse");
+        let e = cli.zenoh.config().expect_err("refused");
+        assert!(e.to_string().contains("expected KEY:VALUE"), "{e}");
+    }
 }
