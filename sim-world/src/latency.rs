@@ -69,6 +69,9 @@ pub struct LatencyLine {
     /// against a baseline under the same load.
     pub ratio_to_burst_target: f64,
     pub agent_rss_mib: f64,
+    /// The Zenoh settings given with `--cfg`, on every session of the run and the
+    /// baselines.
+    pub zenoh_cfg: Vec<String>,
 }
 
 fn quantile(v: &mut [f64], q: f64) -> f64 {
@@ -80,7 +83,13 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[k]
 }
 
-fn zenoh_config(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zenoh::Config> {
+/// A loopback peer's configuration, with `extra` Zenoh settings (`KEY:VALUE`, the
+/// value JSON5, as the binaries' `--cfg`) on top.
+fn zenoh_config(
+    listen: Option<u16>,
+    connect: Option<u16>,
+    extra: &[String],
+) -> anyhow::Result<zenoh::Config> {
     let mut c = zenoh::Config::default();
     let mut set = |k: &str, v: String| c.insert_json5(k, &v).map_err(|e| anyhow!("{k}: {e}"));
     set("mode", "\"peer\"".into())?;
@@ -91,6 +100,12 @@ fn zenoh_config(listen: Option<u16>, connect: Option<u16>) -> anyhow::Result<zen
     if let Some(p) = connect {
         set("connect/endpoints", format!("[\"tcp/127.0.0.1:{p}\"]"))?;
         set("listen/endpoints", "[\"tcp/127.0.0.1:0\"]".into())?;
+    }
+    for kv in extra {
+        let (k, v) = kv
+            .split_once(':')
+            .ok_or_else(|| anyhow!("--cfg {kv}: expected KEY:VALUE"))?;
+        set(k, v.to_string())?;
     }
     Ok(c)
 }
@@ -106,8 +121,8 @@ fn free_port() -> anyhow::Result<u16> {
 /// loopback and puts every `bench/ping` it hears back on `bench/pong` from the
 /// subscriber's callback. It stops when its standard input closes (the benchmark
 /// ended or died).
-pub async fn pong(port: u16) -> anyhow::Result<()> {
-    let b = zenoh::open(zenoh_config(None, Some(port))?)
+pub async fn pong(port: u16, extra: &[String]) -> anyhow::Result<()> {
+    let b = zenoh::open(zenoh_config(None, Some(port), extra)?)
         .await
         .map_err(|e| anyhow!("{e}"))?;
     let pong_pub = b
@@ -145,13 +160,14 @@ struct RawPing {
 }
 
 impl RawPing {
-    async fn open(payload: usize) -> anyhow::Result<Self> {
+    async fn open(payload: usize, extra: &[String]) -> anyhow::Result<Self> {
         let port = free_port()?;
-        let session = zenoh::open(zenoh_config(Some(port), None)?)
+        let session = zenoh::open(zenoh_config(Some(port), None, extra)?)
             .await
             .map_err(|e| anyhow!("{e}"))?;
         let pong = std::process::Command::new(std::env::current_exe()?)
             .args(["bench-pong", "--port", &port.to_string()])
+            .args(extra.iter().flat_map(|kv| ["--cfg", kv.as_str()]))
             .env("RUST_LOG", "warn")
             .stdin(std::process::Stdio::piped())
             .stdout(std::process::Stdio::null())
@@ -375,6 +391,7 @@ pub async fn bench_latency(
     rate_hz: f64,
     seconds: f64,
     agent_bin: &Path,
+    extra: &[String],
 ) -> anyhow::Result<Vec<LatencyLine>> {
     let step_us = control_step_time();
     let mut lines = Vec::new();
@@ -387,7 +404,7 @@ pub async fn bench_latency(
         Scenario::from_toml_str(&text, "latency.toml").map_err(|e| anyhow!("{e}"))?;
         std::fs::write(&scenario_path, &text)?;
         let port = free_port()?;
-        let session = zenoh::open(zenoh_config(Some(port), None)?)
+        let session = zenoh::open(zenoh_config(Some(port), None, extra)?)
             .await
             .map_err(|e| anyhow!("{e}"))?;
         let bus = Bus::new(session.clone());
@@ -428,6 +445,7 @@ pub async fn bench_latency(
                 "tcp/127.0.0.1:0",
             ])
             .args(["--no-multicast-scouting", "--namespace", "latency"])
+            .args(extra.iter().flat_map(|kv| ["--cfg", kv.as_str()]))
             .stderr(
                 std::fs::File::create(dir.join("agent.log"))
                     .map(std::process::Stdio::from)
@@ -511,7 +529,7 @@ pub async fn bench_latency(
             vy: 0.0,
             quality: 1.0,
         };
-        let mut raw = RawPing::open(encode(&sample).len()).await?;
+        let mut raw = RawPing::open(encode(&sample).len(), extra).await?;
         // The run and its baselines take turns, one segment of each at a time,
         // so that a change in the machine's load falls on all of them alike. The
         // agent sits idle (its pose timeout is longer than a turn) while the
@@ -586,6 +604,7 @@ pub async fn bench_latency(
             ratio_to_rate_target: r(p99 / (2.0 * rate99 + step_us / 1e3)),
             ratio_to_burst_target: r(p99 / (2.0 * burst99 + n as f64 * step_us / 1e3)),
             agent_rss_mib: r(rss),
+            zenoh_cfg: extra.to_vec(),
         });
         tracing::debug!(log = %dir.display(), "agent log kept");
     }

@@ -112,6 +112,10 @@ enum Command {
         /// The agent binary (default: beside this one)
         #[arg(long)]
         agent: Option<PathBuf>,
+        /// A Zenoh setting as KEY:VALUE (VALUE is JSON5) for every session of the
+        /// run and of its baselines alike, e.g. transport/unicast/lowlatency:true (repeatable)
+        #[arg(long, value_name = "KEY:VALUE")]
+        cfg: Vec<String>,
     },
     /// The echo side of bench-latency's raw baseline (started by it)
     #[command(hide = true)]
@@ -119,6 +123,9 @@ enum Command {
         /// The benchmark's loopback port to connect to
         #[arg(long)]
         port: u16,
+        /// A Zenoh setting as KEY:VALUE, as bench-latency's (repeatable)
+        #[arg(long, value_name = "KEY:VALUE")]
+        cfg: Vec<String>,
     },
     /// The hall benchmark: one JSON line per size on standard output
     Bench {
@@ -324,6 +331,7 @@ fn main() -> ExitCode {
             rate,
             seconds,
             agent,
+            cfg,
         } => (|| {
             let agent = match agent {
                 Some(a) => a,
@@ -334,19 +342,19 @@ fn main() -> ExitCode {
                 .enable_all()
                 .build()?;
             let lines = rt.block_on(sim_world::latency::bench_latency(
-                &robots, rate, seconds, &agent,
+                &robots, rate, seconds, &agent, &cfg,
             ))?;
             for l in lines {
                 println!("{}", serde_json::to_string(&l)?);
             }
             Ok(())
         })(),
-        Command::BenchPong { port } => (|| {
+        Command::BenchPong { port, cfg } => (|| {
             let rt = tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(2)
                 .enable_all()
                 .build()?;
-            rt.block_on(sim_world::latency::pong(port))
+            rt.block_on(sim_world::latency::pong(port, &cfg))
         })(),
         Command::Bench {
             agents,
