@@ -101,10 +101,27 @@ pub struct UpArgs {
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
     pub foxglove: Option<String>,
 
+    /// A Zenoh setting as KEY:VALUE (VALUE is JSON5) for every process of the lab,
+    /// passed on as each one's --cfg, e.g. transport/link/tx/lease:2000 (repeatable)
+    #[arg(long, value_name = "KEY:VALUE", value_parser = zenoh_setting)]
+    pub cfg: Vec<String>,
+
     /// A process other than sim-world that dies mid-run is reported but does not stop
     /// the run nor fail it (for fault experiments)
     #[arg(long)]
     pub keep_going: bool,
+}
+
+/// `KEY:VALUE` with a key of plain characters; the value is for Zenoh to judge.
+fn zenoh_setting(s: &str) -> Result<String, String> {
+    match s.split_once(':') {
+        Some((k, v)) if !k.is_empty() && !v.is_empty() && !k.contains(char::is_whitespace) => {
+            Ok(s.to_string())
+        }
+        _ => Err(format!(
+            "`{s}`: expected KEY:VALUE, e.g. transport/link/tx/lease:2000"
+        )),
+    }
 }
 
 fn number(s: &str) -> Result<f64, String> {
@@ -186,6 +203,8 @@ mod tests {
             &["--pose-noise-m", "-0.1"],
             &["--port", "0"],
             &["--namespace", "a b"],
+            &["--cfg", "transport/link/tx/lease"],
+            &["--cfg", ":1000"],
             &["--namespace", "a/*"],
             &["--namespace", "/a"],
             &["--localization", "gps"],

@@ -91,6 +91,9 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> 
             ]
             .map(OsString::from),
         );
+        for kv in &up.cfg {
+            args.extend(["--cfg".into(), kv.into()]);
+        }
     };
 
     let mut sim: Vec<OsString> = vec!["run".into(), "--scenario".into(), scenario.into()];
@@ -111,6 +114,9 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> 
         "--namespace".into(),
         up.namespace.clone().into(),
     ]);
+    for kv in &up.cfg {
+        sim.extend(["--cfg".into(), kv.into()]);
+    }
     let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
 
     let mut vc: Vec<OsString> = vec!["--scenario".into(), scenario.into()];
@@ -246,6 +252,8 @@ mod tests {
             "0.01",
             "--namespace",
             "lab/a",
+            "--cfg",
+            "transport/link/tx/lease:2000",
         ]);
         let specs = processes(&up, &bins(true), &[1], 9000);
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
@@ -257,12 +265,19 @@ mod tests {
             args(&specs[0]),
             "run --scenario s.toml --out out/x --live --time-scale 2.5 --pose-noise-m 0.01 \
              --localization vision --listen tcp/127.0.0.1:9000 --no-multicast-scouting \
-             --namespace lab/a"
+             --namespace lab/a --cfg transport/link/tx/lease:2000"
         );
         assert_eq!(
             args(&specs[2]),
             "--scenario s.toml --source zenoh --connect tcp/127.0.0.1:9000 \
-             --listen tcp/127.0.0.1:0 --no-multicast-scouting --namespace lab/a"
+             --listen tcp/127.0.0.1:0 --no-multicast-scouting --namespace lab/a \
+             --cfg transport/link/tx/lease:2000"
+        );
+        assert_eq!(
+            args(&specs[3]),
+            "--scenario s.toml --id 1 --connect tcp/127.0.0.1:9000 \
+             --listen tcp/127.0.0.1:0 --no-multicast-scouting --namespace lab/a \
+             --cfg transport/link/tx/lease:2000"
         );
     }
 
