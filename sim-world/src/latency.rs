@@ -102,10 +102,7 @@ fn zenoh_config(
         set("listen/endpoints", "[\"tcp/127.0.0.1:0\"]".into())?;
     }
     for kv in extra {
-        let (k, v) = kv
-            .split_once(':')
-            .ok_or_else(|| anyhow!("--cfg {kv}: expected KEY:VALUE"))?;
-        set(k, v.to_string())?;
+        socioform_net::args::apply_setting(&mut c, kv)?;
     }
     Ok(c)
 }

@@ -337,11 +337,7 @@ fn main() -> ExitCode {
                 Some(a) => a,
                 None => std::env::current_exe()?.with_file_name("agent"),
             };
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(2)
-                .enable_all()
-                .build()?;
-            let lines = rt.block_on(sim_world::latency::bench_latency(
+            let lines = runtime()?.block_on(sim_world::latency::bench_latency(
                 &robots, rate, seconds, &agent, &cfg,
             ))?;
             for l in lines {
@@ -349,13 +345,9 @@ fn main() -> ExitCode {
             }
             Ok(())
         })(),
-        Command::BenchPong { port, cfg } => (|| {
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(2)
-                .enable_all()
-                .build()?;
-            rt.block_on(sim_world::latency::pong(port, &cfg))
-        })(),
+        Command::BenchPong { port, cfg } => {
+            runtime().and_then(|rt| rt.block_on(sim_world::latency::pong(port, &cfg)))
+        }
         Command::Bench {
             agents,
             steps,

@@ -92,10 +92,7 @@ impl ZenohArgs {
             set(&mut c, "scouting/multicast/enabled", "false")?;
         }
         for kv in &self.cfg {
-            let (k, v) = kv
-                .split_once(':')
-                .ok_or_else(|| anyhow!("--cfg {kv}: expected KEY:VALUE"))?;
-            set(&mut c, k, v).with_context(|| format!("--cfg {kv}"))?;
+            apply_setting(&mut c, kv)?;
         }
         Ok(c)
     }
@@ -107,6 +104,14 @@ impl ZenohArgs {
             .await
             .map_err(|e| anyhow!("open Zenoh session: {e}"))
     }
+}
+
+/// Applies one `--cfg` setting, `KEY:VALUE` with a JSON5 value, to `c`.
+pub fn apply_setting(c: &mut zenoh::Config, kv: &str) -> anyhow::Result<()> {
+    let (k, v) = kv
+        .split_once(':')
+        .ok_or_else(|| anyhow!("--cfg {kv}: expected KEY:VALUE"))?;
+    set(c, k, v).with_context(|| format!("--cfg {kv}"))
 }
 
 fn set(c: &mut zenoh::Config, key: &str, value: &str) -> anyhow::Result<()> {
