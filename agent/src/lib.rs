@@ -474,9 +474,28 @@ pub async fn run(
         }
     };
     let mut state_subs = HashMap::new();
-    for j in wanted {
-        state_subs.insert(j, subscribe_state(j).await?);
+    for j in &wanted {
+        state_subs.insert(*j, subscribe_state(*j).await?);
     }
+    // The exact keys heard every control period, declared so that Zenoh routes
+    // each message on them without matching it against every subscription
+    // (`Bus::expect`): every robot's and round obstacle's pose, this agent's
+    // references, its neighbours' states and the clock.
+    let mut expected = bus
+        .expect(
+            scenario
+                .robots
+                .iter()
+                .map(|r| keys.robot_pose(r.id))
+                .chain(world.obstacles.keys().map(|&id| keys.obstacle_pose(id)))
+                .chain(opts.ids.iter().map(|&id| {
+                    let group = &scenario.groups[scenario.robots[index_of[&id]].group].name;
+                    keys.vc_ref(group, id)
+                }))
+                .chain(wanted.iter().map(|&j| keys.robot_state(j)))
+                .chain([keys.sim_clock()]),
+        )
+        .await?;
     {
         let (tx, drops) = (tx.clone(), bus.drops.clone());
         subs.push(
@@ -601,6 +620,7 @@ pub async fn run(
                     for j in wanted {
                         if let std::collections::hash_map::Entry::Vacant(e) = state_subs.entry(j) {
                             e.insert(subscribe_state(j).await?);
+                            expected.extend(bus.expect([keys.robot_state(j)]).await?);
                         }
                     }
                 }
@@ -718,6 +738,7 @@ pub async fn run(
     }
     drop(subs);
     drop(state_subs);
+    drop(expected);
     drop(tokens);
     tracing::info!(dropped = ?bus.drops.snapshot(), "agent stopping");
     Ok(())

@@ -139,6 +139,14 @@ pub async fn run_live(
         })
         .await?
     };
+    // Every robot's command and state keys, declared so that Zenoh routes them
+    // without matching each message against every subscription (`Bus::expect`).
+    let _expected = bus
+        .expect(
+            ids.iter()
+                .flat_map(|&id| [keys.robot_cmd(id), keys.robot_state(id)]),
+        )
+        .await?;
 
     let mut world = World::new(scenario);
     let mut recorder = Recorder::new(&world);

@@ -125,6 +125,30 @@ impl Bus {
             .map_err(|e| anyhow!("subscribe {key}: {e}"))
     }
 
+    /// Declares the exact keys this process receives often (every robot's pose,
+    /// say, heard through the pattern `<ns>/vlm/robot/*/pose`). Zenoh then routes
+    /// each message on them by a route it worked out once, and hands it to this
+    /// session's matching subscribers from a list kept with the key. On a key not
+    /// declared, it matches each incoming message against every key it knows
+    /// and every subscription of the session, which for an agent hosting a
+    /// hundred robots was about a quarter of its time. Keep what this returns for
+    /// as long as the keys are heard.
+    pub async fn expect(
+        &self,
+        keys: impl IntoIterator<Item = String>,
+    ) -> anyhow::Result<Vec<zenoh::key_expr::KeyExpr<'static>>> {
+        let mut declared = Vec::new();
+        for key in keys {
+            declared.push(
+                self.session
+                    .declare_keyexpr(key.clone())
+                    .await
+                    .map_err(|e| anyhow!("declare key {key}: {e}"))?,
+            );
+        }
+        Ok(declared)
+    }
+
     /// Declares this process's liveliness token `<ns>/alive/<role>/<id>`.
     pub async fn alive(&self, key: &str) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
         self.session
