@@ -25,7 +25,7 @@ use socioform_core::virtual_structure::Reference as CoreReference;
 use socioform_core::{Pose, Vec2};
 use socioform_net::clock::wall_now;
 use socioform_net::Bus;
-use socioform_wire::{encode, Keys, Reference, RobotPose, StepCmd, SCHEMA};
+use socioform_wire::{encode, Keys, Reference, RobotPose, RobotState, StepCmd, SCHEMA};
 use zenoh::Wait;
 
 /// How long one turn of the run, and of each baseline, lasts.
@@ -69,6 +69,13 @@ pub struct LatencyLine {
     /// against a baseline under the same load.
     pub ratio_to_burst_target: f64,
     pub agent_rss_mib: f64,
+    /// The agent process's CPU time (user and system) over the run's turns, per
+    /// tick (ms): what answering one tick of `robots` poses costs it.
+    pub agent_cpu_ms_per_tick: f64,
+    /// The robot states heard from the agent over the whole count: this process
+    /// subscribes to them as sim-world does, so the agent's states travel as in
+    /// the lab.
+    pub states_heard: u64,
     /// The Zenoh settings given with `--cfg`, on every session of the run and the
     /// baselines.
     pub zenoh_cfg: Vec<String>,
@@ -351,6 +358,22 @@ fn control_step_time() -> f64 {
     quantile(&mut times, 0.5)
 }
 
+/// A process's CPU time so far, user and system (ms), from `/proc/<pid>/stat`.
+fn cpu_ms(pid: u32) -> f64 {
+    // The fields after the command's closing parenthesis: utime and stime are the
+    // 12th and 13th, in clock ticks (100 per second on Linux).
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            let rest = s.rsplit_once(')')?.1;
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            let utime = f.get(11)?.parse::<f64>().ok()?;
+            let stime = f.get(12)?.parse::<f64>().ok()?;
+            Some((utime + stime) * 10.0)
+        })
+        .unwrap_or(f64::NAN)
+}
+
 fn rss_mib(pid: u32) -> f64 {
     std::fs::read_to_string(format!("/proc/{pid}/status"))
         .ok()
@@ -422,6 +445,19 @@ pub async fn bench_latency(
                     }
                 }
             })
+            .await?;
+        // sim-world also hears every robot's state (it records their modes).
+        let states = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let _state_sub = {
+            let states = states.clone();
+            bus.subscribe::<RobotState, _>(&keys.robot_state_all(), move |_, _| {
+                states.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            })
+            .await?
+        };
+        // As sim-world does (`Bus::expect`).
+        let _expected = bus
+            .expect((1..=n as u32).flat_map(|id| [keys.robot_cmd(id), keys.robot_state(id)]))
             .await?;
         let mut agent = std::process::Command::new(agent_bin)
             .env(
@@ -538,8 +574,10 @@ pub async fn bench_latency(
         let mut publish_ms = Vec::with_capacity(ticks);
         let (mut single, mut at_rate, mut burst) = (Vec::new(), Vec::new(), Vec::new());
         let mut lost = 0;
+        let mut agent_cpu = 0.0;
         for k in 0..segments {
             let these = segment.min(ticks - k * segment);
+            let cpu_before = cpu_ms(agent.id());
             let mut next = Instant::now();
             for tick in 0..=these {
                 let t0 = Instant::now();
@@ -560,6 +598,7 @@ pub async fn bench_latency(
                 lost += g.len();
                 g.clear();
             }
+            agent_cpu += cpu_ms(agent.id()) - cpu_before;
             single.extend(
                 raw.round_trips(1, CLASSIC_PERIOD, classic_per_segment, 1)
                     .await?,
@@ -601,6 +640,9 @@ pub async fn bench_latency(
             ratio_to_rate_target: r(p99 / (2.0 * rate99 + step_us / 1e3)),
             ratio_to_burst_target: r(p99 / (2.0 * burst99 + n as f64 * step_us / 1e3)),
             agent_rss_mib: r(rss),
+            // Each turn publishes one tick more than it records.
+            agent_cpu_ms_per_tick: r(agent_cpu / (ticks + segments) as f64),
+            states_heard: states.load(std::sync::atomic::Ordering::Relaxed),
             zenoh_cfg: extra.to_vec(),
         });
         tracing::debug!(log = %dir.display(), "agent log kept");

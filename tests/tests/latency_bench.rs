@@ -49,6 +49,16 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
         let x = num(k);
         assert!(x.is_finite() && x > 0.0, "{k} = {x} in {v}");
     }
+    // CPU time is counted in 10 ms ticks of the kernel: a short run may read 0.
+    let cpu = num("agent_cpu_ms_per_tick");
+    assert!(
+        cpu.is_finite() && cpu >= 0.0,
+        "agent_cpu_ms_per_tick = {cpu} in {v}"
+    );
+    assert!(
+        int("states_heard") > 0,
+        "the bench hears the agent's states as sim-world does: {v}"
+    );
     assert!(num("p99_ms") >= num("p50_ms"));
     assert!(num("raw_rtt_p99_ms") >= num("raw_rtt_p50_ms"));
 }
