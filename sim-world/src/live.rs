@@ -298,6 +298,14 @@ pub async fn run_live(
                 _ = tokio::time::sleep(deadline - now) => {}
                 _ = &mut shutdown => { interrupted = true; }
             }
+        } else {
+            // Behind the pace (a slow machine, a large time scale): no wait is
+            // left in this step, but a signal must still be heard at every step.
+            tokio::select! {
+                biased;
+                _ = &mut shutdown => { interrupted = true; }
+                _ = std::future::ready(()) => {}
+            }
         }
     }
     if interrupted {

@@ -95,8 +95,8 @@ fn assert_complete(out: &Path, reached: f64) {
     );
 }
 
-async fn stop_sim_world_mid_run(sig: &str) {
-    let mut lab = LiveLab::start_with("paper-fig10", 4.0, &[1, 2, 3, 4], "stop-sim", &[]);
+async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) {
+    let mut lab = LiveLab::start_with("paper-fig10", time_scale, &[1, 2, 3, 4], "stop-sim", &[]);
     let (session, now, _sub) = follow_truth(&lab).await;
     let now2 = now.clone();
     wait_until("the run at 8 s", Duration::from_secs(120), move || {
@@ -109,18 +109,33 @@ async fn stop_sim_world_mid_run(sig: &str) {
         status.success(),
         "sim-world exited with {status} on SIG{sig}"
     );
+    // The signal ended the run, not the run's own end (it may settle soon after).
+    let log = std::fs::read_to_string(lab.out.join("sim-world.err.log")).unwrap_or_default();
+    assert!(
+        log.contains("stopped by a signal"),
+        "sim-world did not say it was stopped by SIG{sig}; see {}",
+        lab.out.display()
+    );
     assert_complete(&lab.out, reached);
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
 async fn sigint_to_sim_world_mid_run_leaves_a_complete_output_directory() {
-    stop_sim_world_mid_run("INT").await;
+    stop_sim_world_mid_run("INT", 4.0).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
 async fn sigterm_to_sim_world_mid_run_leaves_a_complete_output_directory() {
-    stop_sim_world_mid_run("TERM").await;
+    stop_sim_world_mid_run("TERM", 4.0).await;
+}
+
+/// At a time scale of 1000 a step has 50 µs of wall time, which no step keeps
+/// to: sim-world is always behind its pace and never waits within a step, and
+/// must still hear the signal at the next step (it once ran on to the end).
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_to_sim_world_behind_its_pace_stops_it_mid_run() {
+    stop_sim_world_mid_run("TERM", 1000.0).await;
 }
 
 /// `lab up` as a child, stopped by `sig` once trajectories.csv has reached 8 s.
