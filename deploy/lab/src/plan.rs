@@ -78,13 +78,11 @@ fn num(x: f64) -> String {
 pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> Vec<ProcSpec> {
     let scenario = up.scenario.as_os_str();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let zenoh_peer = |args: &mut Vec<OsString>| {
+    // What every process's Zenoh session shares: no multicast scouting, the
+    // lab's namespace, and the user's `--cfg` settings.
+    let lab_session = |args: &mut Vec<OsString>| {
         args.extend(
             [
-                "--connect",
-                endpoint.as_str(),
-                "--listen",
-                "tcp/127.0.0.1:0",
                 "--no-multicast-scouting",
                 "--namespace",
                 up.namespace.as_str(),
@@ -94,6 +92,18 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> 
         for kv in &up.cfg {
             args.extend(["--cfg".into(), kv.into()]);
         }
+    };
+    let zenoh_peer = |args: &mut Vec<OsString>| {
+        args.extend(
+            [
+                "--connect",
+                endpoint.as_str(),
+                "--listen",
+                "tcp/127.0.0.1:0",
+            ]
+            .map(OsString::from),
+        );
+        lab_session(args);
     };
 
     let mut sim: Vec<OsString> = vec!["run".into(), "--scenario".into(), scenario.into()];
@@ -110,13 +120,8 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> 
         up.localization.as_str().into(),
         "--listen".into(),
         endpoint.clone().into(),
-        "--no-multicast-scouting".into(),
-        "--namespace".into(),
-        up.namespace.clone().into(),
     ]);
-    for kv in &up.cfg {
-        sim.extend(["--cfg".into(), kv.into()]);
-    }
+    lab_session(&mut sim);
     let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
 
     let mut vc: Vec<OsString> = vec!["--scenario".into(), scenario.into()];
