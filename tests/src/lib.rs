@@ -155,12 +155,58 @@ pub fn scratch(tag: &str) -> PathBuf {
     dir
 }
 
-/// A free TCP port on loopback.
+/// A TCP port on loopback for a process that a test starts to listen on.
+///
+/// A port found by binding port 0 lies in the kernel's ephemeral range, and until
+/// the process binds it the kernel may hand it to any other socket: another
+/// test's listener on port 0 or an outgoing connection. The process then cannot
+/// listen and the lab never starts. So the port is taken from outside that
+/// range, where the kernel hands out none by itself, and claimed against the
+/// other test processes by holding the UDP port of the same number until this
+/// process exits (the kernel lets one socket bind it, and frees it on exit).
+/// The TCP port is checked to be free now.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap_or_else(|e| panic!("no free port: {e}"))
+    use std::sync::Mutex;
+    static HELD: Mutex<Vec<std::net::UdpSocket>> = Mutex::new(Vec::new());
+    let Some((low, high)) = ports_outside_the_ephemeral_range() else {
+        return std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map(|a| a.port())
+            .unwrap_or_else(|e| panic!("no free port: {e}"));
+    };
+    let span = u32::from(high - low) + 1;
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    let first = nanos.wrapping_add(std::process::id().wrapping_mul(7919)) % span;
+    for i in 0..span {
+        let port = low + ((first + i) % span) as u16;
+        let Ok(claim) = std::net::UdpSocket::bind(("127.0.0.1", port)) else {
+            continue;
+        };
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_err() {
+            continue;
+        }
+        HELD.lock().unwrap_or_else(|e| e.into_inner()).push(claim);
+        return port;
+    }
+    panic!("no free port in {low}-{high}");
+}
+
+/// Up to 8192 ports just below the kernel's ephemeral range, or above it when
+/// there is no room below; `None` when neither has room or the range is unknown.
+fn ports_outside_the_ephemeral_range() -> Option<(u16, u16)> {
+    let text = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").ok()?;
+    let mut it = text.split_whitespace().map(|w| w.parse::<u16>().ok());
+    let (first, last) = (it.next()??, it.next()??);
+    const ROOM: u16 = 8192;
+    if first >= 1024 + ROOM {
+        Some((first - ROOM, first - 1))
+    } else if last <= u16::MAX - ROOM {
+        Some((last + 1, last + ROOM))
+    } else {
+        None
+    }
 }
 
 /// A Zenoh configuration for a test's own session on loopback: `mode`, multicast
@@ -313,6 +359,46 @@ impl LiveLab {
             .unwrap_or_else(|e| panic!("open session: {e}"))
     }
 
+    /// Waits, with a deadline, until `done` holds. Fails at once if sim-world
+    /// exits meanwhile; either failure shows the end of sim-world's log.
+    pub fn wait_while_running(
+        &mut self,
+        what: &str,
+        limit: std::time::Duration,
+        done: impl Fn() -> bool,
+    ) {
+        let start = std::time::Instant::now();
+        while !done() {
+            if let Some(status) = self
+                .sim
+                .try_wait()
+                .unwrap_or_else(|e| panic!("wait sim-world: {e}"))
+            {
+                panic!(
+                    "sim-world exited with {status} before {what}; its log ends with\n{}\nsee {}",
+                    self.log_tail("sim-world.err", 20),
+                    self.out.display()
+                );
+            }
+            assert!(
+                start.elapsed() < limit,
+                "{what} not within {limit:?}; sim-world's log ends with\n{}\nsee {}",
+                self.log_tail("sim-world.err", 20),
+                self.out.display()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        println!("{what} after {:.1} s", start.elapsed().as_secs_f64());
+    }
+
+    /// The last `lines` lines of the log `name` (e.g. "sim-world.err").
+    pub fn log_tail(&self, name: &str, lines: usize) -> String {
+        let text =
+            std::fs::read_to_string(self.out.join(format!("{name}.log"))).unwrap_or_default();
+        let all: Vec<&str> = text.lines().collect();
+        all[all.len().saturating_sub(lines)..].join("\n")
+    }
+
     /// Waits for sim-world to end the run (with a deadline) and reads its report.
     pub fn wait_report(&mut self, deadline: std::time::Duration) -> serde_json::Value {
         let start = std::time::Instant::now();
@@ -421,4 +507,33 @@ pub fn assert_paper_acceptance(report: &serde_json::Value) {
     let d = ((end.0 - 0.0).powi(2) + (end.1 - 0.6).powi(2)).sqrt();
     assert!(d <= 0.10, "R4 ends {d} m from (0, 0.6)");
     assert_eq!(f("/body_overlaps/total"), 0.0, "body overlaps");
+}
+
+#[cfg(test)]
+mod port_tests {
+    use super::*;
+
+    #[test]
+    fn free_ports_differ_lie_outside_the_ephemeral_range_and_stay_claimed() {
+        let ports: Vec<u16> = (0..20).map(|_| free_port()).collect();
+        let mut unique = ports.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(
+            unique.len(),
+            ports.len(),
+            "a port was handed out twice: {ports:?}"
+        );
+        if let Some((low, high)) = ports_outside_the_ephemeral_range() {
+            assert!(ports.iter().all(|p| (low..=high).contains(p)), "{ports:?}");
+        }
+        for &p in &ports {
+            // Free to listen on, and claimed against any other test process.
+            std::net::TcpListener::bind(("127.0.0.1", p)).expect("the port can be listened on");
+            assert!(
+                std::net::UdpSocket::bind(("127.0.0.1", p)).is_err(),
+                "port {p} is not claimed"
+            );
+        }
+    }
 }

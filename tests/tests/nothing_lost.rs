@@ -34,14 +34,6 @@ async fn follow_truth(
     (session, now, sub)
 }
 
-fn wait_until(what: &str, limit: Duration, f: impl Fn() -> bool) {
-    let start = Instant::now();
-    while !f() {
-        assert!(start.elapsed() < limit, "{what} not within {limit:?}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 fn wait_exit(child: &mut std::process::Child, limit: Duration) -> std::process::ExitStatus {
     let start = Instant::now();
     loop {
@@ -99,7 +91,7 @@ async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) {
     let mut lab = LiveLab::start_with("paper-fig10", time_scale, &[1, 2, 3, 4], "stop-sim", &[]);
     let (session, now, _sub) = follow_truth(&lab).await;
     let now2 = now.clone();
-    wait_until("the run at 8 s", Duration::from_secs(120), move || {
+    lab.wait_while_running("the run at 8 s", Duration::from_secs(120), move || {
         *now2.lock().unwrap_or_else(|e| e.into_inner()) >= 8.0
     });
     let reached = *now.lock().unwrap_or_else(|e| e.into_inner());
@@ -212,7 +204,7 @@ async fn sigkill_of_sim_world_leaves_trajectories_readable_up_to_the_last_second
     let mut lab = LiveLab::start("paper-fig10", 4.0, &[1, 2, 3, 4], "kill-sim");
     let (session, now, _sub) = follow_truth(&lab).await;
     let now2 = now.clone();
-    wait_until("the run at 10.5 s", Duration::from_secs(120), move || {
+    lab.wait_while_running("the run at 10.5 s", Duration::from_secs(120), move || {
         *now2.lock().unwrap_or_else(|e| e.into_inner()) >= 10.5
     });
     lab.sim.kill().expect("SIGKILL sim-world");
