@@ -60,7 +60,8 @@ pub fn up(args: UpArgs) -> ExitCode {
             return ExitCode::from(EXIT_FAILURE);
         }
     };
-    let port = match args.port.map_or_else(plan::free_port, Ok) {
+    // The claim on a port lab chose is held until lab exits (plan::free_port).
+    let (port, _claim) = match args.port.map_or_else(plan::free_port, |p| Ok((p, None))) {
         Ok(p) => p,
         Err(e) => {
             say(&format!(
