@@ -155,58 +155,18 @@ pub fn scratch(tag: &str) -> PathBuf {
     dir
 }
 
-/// A TCP port on loopback for a process that a test starts to listen on.
-///
-/// A port found by binding port 0 lies in the kernel's ephemeral range, and until
-/// the process binds it the kernel may hand it to any other socket: another
-/// test's listener on port 0 or an outgoing connection. The process then cannot
-/// listen and the lab never starts. So the port is taken from outside that
-/// range, where the kernel hands out none by itself, and claimed against the
-/// other test processes by holding the UDP port of the same number until this
-/// process exits (the kernel lets one socket bind it, and frees it on exit).
-/// The TCP port is checked to be free now.
+/// A TCP port on loopback for a process that a test starts to listen on, picked
+/// as `lab up` picks sim-world's (`lab::port::free_port`): outside the kernel's
+/// ephemeral range, so that no other socket is handed it before the process
+/// listens, and claimed against the other test processes until this one exits.
 pub fn free_port() -> u16 {
     use std::sync::Mutex;
     static HELD: Mutex<Vec<std::net::UdpSocket>> = Mutex::new(Vec::new());
-    let Some((low, high)) = ports_outside_the_ephemeral_range() else {
-        return std::net::TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .map(|a| a.port())
-            .unwrap_or_else(|e| panic!("no free port: {e}"));
-    };
-    let span = u32::from(high - low) + 1;
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.subsec_nanos());
-    let first = nanos.wrapping_add(std::process::id().wrapping_mul(7919)) % span;
-    for i in 0..span {
-        let port = low + ((first + i) % span) as u16;
-        let Ok(claim) = std::net::UdpSocket::bind(("127.0.0.1", port)) else {
-            continue;
-        };
-        if std::net::TcpListener::bind(("127.0.0.1", port)).is_err() {
-            continue;
-        }
+    let (port, claim) = lab::port::free_port().unwrap_or_else(|e| panic!("no free port: {e}"));
+    if let Some(claim) = claim {
         HELD.lock().unwrap_or_else(|e| e.into_inner()).push(claim);
-        return port;
     }
-    panic!("no free port in {low}-{high}");
-}
-
-/// Up to 8192 ports just below the kernel's ephemeral range, or above it when
-/// there is no room below; `None` when neither has room or the range is unknown.
-fn ports_outside_the_ephemeral_range() -> Option<(u16, u16)> {
-    let text = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").ok()?;
-    let mut it = text.split_whitespace().map(|w| w.parse::<u16>().ok());
-    let (first, last) = (it.next()??, it.next()??);
-    const ROOM: u16 = 8192;
-    if first >= 1024 + ROOM {
-        Some((first - ROOM, first - 1))
-    } else if last <= u16::MAX - ROOM {
-        Some((last + 1, last + ROOM))
-    } else {
-        None
-    }
+    port
 }
 
 /// A Zenoh configuration for a test's own session on loopback: `mode`, multicast
@@ -524,7 +484,7 @@ mod port_tests {
             ports.len(),
             "a port was handed out twice: {ports:?}"
         );
-        if let Some((low, high)) = ports_outside_the_ephemeral_range() {
+        if let Some((low, high)) = lab::port::ports_outside_the_ephemeral_range() {
             assert!(ports.iter().all(|p| (low..=high).contains(p)), "{ports:?}");
         }
         for &p in &ports {

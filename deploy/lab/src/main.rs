@@ -8,7 +8,8 @@
 //! Modules:
 //!
 //! - [`cli`]: the command line (clap).
-//! - [`plan`]: which binaries, in which order, with which flags; the free port.
+//! - [`plan`]: which binaries, in which order, with which flags.
+//! - `lab::port` (the library, shared with the tests): the free port.
 //! - [`supervisor`]: generic process supervision (start, relay output, stop in
 //!   order, SIGTERM then SIGKILL, signals); knows nothing about socioform and is
 //!   tested with `/bin/sh` children.

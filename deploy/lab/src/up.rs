@@ -60,8 +60,11 @@ pub fn up(args: UpArgs) -> ExitCode {
             return ExitCode::from(EXIT_FAILURE);
         }
     };
-    // The claim on a port lab chose is held until lab exits (plan::free_port).
-    let (port, _claim) = match args.port.map_or_else(plan::free_port, |p| Ok((p, None))) {
+    // The claim on a port lab chose is held until lab exits (lab::port::free_port).
+    let (port, _claim) = match args
+        .port
+        .map_or_else(lab::port::free_port, |p| Ok((p, None)))
+    {
         Ok(p) => p,
         Err(e) => {
             say(&format!(

@@ -1,0 +1,79 @@
+//! The TCP port `lab up` gives sim-world to listen on, picked so that no other
+//! socket is handed it first; socioform's tests pick their labs' ports with it.
+
+use std::net::{Ipv4Addr, TcpListener, UdpSocket};
+
+/// A TCP port on 127.0.0.1 for sim-world to listen on: free now, and claimed
+/// for as long as the returned socket is kept.
+///
+/// A port found by binding port 0 lies in the kernel's ephemeral range, and
+/// before sim-world binds it the kernel may hand it to another socket (a
+/// listener on port 0, an outgoing connection); sim-world then cannot listen.
+/// So the port comes from just outside that range, where the kernel hands out
+/// none by itself, and the UDP port of the same number is held as a claim
+/// against other `lab` processes and socioform's tests, which pick ports the
+/// same way: only one socket can bind it, and it is freed when `lab` exits.
+/// Where the range cannot be read, a port of the range is taken as before.
+pub fn free_port() -> std::io::Result<(u16, Option<UdpSocket>)> {
+    let Some((low, high)) = ports_outside_the_ephemeral_range() else {
+        let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))?;
+        return Ok((listener.local_addr()?.port(), None));
+    };
+    let span = u32::from(high - low) + 1;
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    let first = nanos.wrapping_add(std::process::id().wrapping_mul(7919)) % span;
+    for i in 0..span {
+        let port = low + ((first + i) % span) as u16;
+        let Ok(claim) = UdpSocket::bind((Ipv4Addr::LOCALHOST, port)) else {
+            continue;
+        };
+        if TcpListener::bind((Ipv4Addr::LOCALHOST, port)).is_ok() {
+            return Ok((port, Some(claim)));
+        }
+    }
+    Err(std::io::Error::new(
+        std::io::ErrorKind::AddrInUse,
+        format!("every port in {low}-{high} is taken"),
+    ))
+}
+
+/// Up to 8192 ports just below the kernel's ephemeral range, or just above it
+/// when there is no room below; `None` when neither has room or the range is
+/// unknown.
+pub fn ports_outside_the_ephemeral_range() -> Option<(u16, u16)> {
+    let text = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").ok()?;
+    let mut it = text.split_whitespace().map(|w| w.parse::<u16>().ok());
+    let (first, last) = (it.next()??, it.next()??);
+    const ROOM: u16 = 8192;
+    if first >= 1024 + ROOM {
+        Some((first - ROOM, first - 1))
+    } else if last <= u16::MAX - ROOM {
+        Some((last + 1, last + ROOM))
+    } else {
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_free_port_can_be_bound_lies_outside_the_ephemeral_range_and_is_claimed() {
+        let (port, claim) = free_port().expect("a port");
+        assert!(port > 0);
+        assert!(TcpListener::bind((Ipv4Addr::LOCALHOST, port)).is_ok());
+        if let Some((low, high)) = ports_outside_the_ephemeral_range() {
+            assert!((low..=high).contains(&port), "{port} not in {low}-{high}");
+            assert!(claim.is_some());
+            // While the claim is held, no other lab or test takes the port.
+            assert!(UdpSocket::bind((Ipv4Addr::LOCALHOST, port)).is_err());
+            let (other, _claim) = free_port().expect("another port");
+            assert_ne!(other, port);
+            drop(claim);
+            assert!(UdpSocket::bind((Ipv4Addr::LOCALHOST, port)).is_ok());
+        }
+    }
+}
