@@ -222,6 +222,7 @@ pub async fn run_live(
 
     keep(&world, &mut samples);
     csv.sample(&world)?;
+    let mut pace_log = PaceLog::new(opts.time_scale, world.t);
     let mut step = 0u64;
     while !interrupted && step < steps {
         let started = Instant::now();
@@ -289,6 +290,7 @@ pub async fn run_live(
             keep(&world, &mut samples);
             csv.sample(&world)?;
         }
+        pace_log.step(world.t);
         if settle > 0.0 && world.t + 1e-9 >= paths_end && recorder.all_settled(world.t, settle) {
             break;
         }
@@ -311,6 +313,7 @@ pub async fn run_live(
     if interrupted {
         tracing::warn!(t = world.t, "stopped by a signal; writing what was run");
     }
+    pace_log.finish(world.t);
     let _ = bus
         .send(
             &publishers.clock,
@@ -339,6 +342,68 @@ pub async fn run_live(
     }
     tracing::info!(dropped = ?bus.drops.snapshot(), "run written to {}", opts.out.display());
     Ok(report)
+}
+
+/// Says in the log when the run keeps a slower pace than its time scale asks
+/// (a slow machine, a debug build, the camera rendered): every step is run
+/// whole, so the run falls behind instead of skipping steps.
+struct PaceLog {
+    requested: f64,
+    start: (Instant, f64),
+    window: (Instant, f64),
+}
+
+impl PaceLog {
+    /// How often, in wall seconds, a run that is behind says so.
+    const EVERY: Duration = Duration::from_secs(5);
+    /// Behind is slower than this share of the requested time scale.
+    const SHARE: f64 = 0.9;
+
+    fn new(requested: f64, t: f64) -> Self {
+        let now = Instant::now();
+        PaceLog {
+            requested,
+            start: (now, t),
+            window: (now, t),
+        }
+    }
+
+    /// Simulated seconds per wall second since `since`.
+    fn achieved(since: (Instant, f64), t: f64) -> f64 {
+        let wall = since.0.elapsed().as_secs_f64();
+        if wall > 0.0 {
+            (t - since.1) / wall
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    fn step(&mut self, t: f64) {
+        if self.window.0.elapsed() < Self::EVERY {
+            return;
+        }
+        let achieved = Self::achieved(self.window, t);
+        if achieved < Self::SHARE * self.requested {
+            tracing::warn!(
+                "behind the pace: {achieved:.2}× real time over the last {:.0} s, against the requested {}×",
+                Self::EVERY.as_secs_f64(),
+                self.requested
+            );
+        }
+        self.window = (Instant::now(), t);
+    }
+
+    fn finish(&self, t: f64) {
+        let achieved = Self::achieved(self.start, t);
+        if achieved < Self::SHARE * self.requested {
+            tracing::warn!(
+                "the run kept {achieved:.2}× real time, behind the requested {}×",
+                self.requested
+            );
+        } else {
+            tracing::info!("the run kept the requested {}× real time", self.requested);
+        }
+    }
 }
 
 fn keep(world: &World, samples: &mut [Vec<(f64, f64, f64, f64)>]) {

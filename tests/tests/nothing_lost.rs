@@ -87,7 +87,7 @@ fn assert_complete(out: &Path, reached: f64) {
     );
 }
 
-async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) {
+async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) -> String {
     let mut lab = LiveLab::start_with("paper-fig10", time_scale, &[1, 2, 3, 4], "stop-sim", &[]);
     let (session, now, _sub) = follow_truth(&lab).await;
     let now2 = now.clone();
@@ -110,6 +110,7 @@ async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) {
     );
     assert_complete(&lab.out, reached);
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    log
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -127,7 +128,12 @@ async fn sigterm_to_sim_world_mid_run_leaves_a_complete_output_directory() {
 /// must still hear the signal at the next step (it once ran on to the end).
 #[tokio::test(flavor = "multi_thread")]
 async fn sigterm_to_sim_world_behind_its_pace_stops_it_mid_run() {
-    stop_sim_world_mid_run("TERM", 1000.0).await;
+    let log = stop_sim_world_mid_run("TERM", 1000.0).await;
+    // ... and says that it kept a slower pace than asked.
+    assert!(
+        log.contains("behind the requested 1000×"),
+        "sim-world did not say it was behind its pace:\n{log}"
+    );
 }
 
 /// `lab up` as a child, stopped by `sig` once trajectories.csv has reached 8 s.
