@@ -439,12 +439,20 @@ pub async fn run(
             .await?,
         );
     }
-    for &id in &opts.ids {
-        let k = index_of[&id];
-        let group = &scenario.groups[scenario.robots[k].group].name;
+    // Each hosted robot's reference key, in its group.
+    let ref_keys: Vec<(u32, String)> = opts
+        .ids
+        .iter()
+        .map(|&id| {
+            let group = &scenario.groups[scenario.robots[index_of[&id]].group].name;
+            (id, keys.vc_ref(group, id))
+        })
+        .collect();
+    for (id, ref_key) in &ref_keys {
+        let id = *id;
         let (tx, drops) = (tx.clone(), bus.drops.clone());
         subs.push(
-            bus.subscribe::<Reference, _>(&keys.vc_ref(group, id), move |key, m| {
+            bus.subscribe::<Reference, _>(ref_key, move |key, m| {
                 if m.id != id {
                     drops.drop_one("reference", "id-mismatch", key);
                     return;
@@ -488,10 +496,7 @@ pub async fn run(
                 .iter()
                 .map(|r| keys.robot_pose(r.id))
                 .chain(world.obstacles.keys().map(|&id| keys.obstacle_pose(id)))
-                .chain(opts.ids.iter().map(|&id| {
-                    let group = &scenario.groups[scenario.robots[index_of[&id]].group].name;
-                    keys.vc_ref(group, id)
-                }))
+                .chain(ref_keys.into_iter().map(|(_, key)| key))
                 .chain(wanted.iter().map(|&j| keys.robot_state(j)))
                 .chain([keys.sim_clock()]),
         )

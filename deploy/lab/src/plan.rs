@@ -1,7 +1,6 @@
 //! Which programs `lab up` starts, in which order, with which flags.
 
 use std::ffi::OsString;
-
 use std::path::{Path, PathBuf};
 
 use crate::cli::{Localization, UpArgs};
