@@ -36,6 +36,10 @@ pub enum Command {
     /// Judge a finished run from its output directory (the paper acceptance, and a
     /// fault's effect on the faulty robots); exit 0 if it passed, 1 if not
     Check(crate::check::CheckArgs),
+    /// Drop and delay the packets iptables queues to it (`-j NFQUEUE`), as `tc netem loss P
+    /// delay D` would; for kernels without `sch_netem`. Runs until SIGTERM or SIGINT, then lets
+    /// every held packet through. Needs CAP_NET_ADMIN in the network namespace it serves.
+    Netem(crate::netem::NetemArgs),
 }
 
 /// How the robots are localized.

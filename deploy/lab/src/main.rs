@@ -17,9 +17,13 @@
 //! - [`report`]: the summary of sim-world's `report.json`.
 //! - [`up`]: `lab up` wired together, and its exit status.
 //! - [`check`]: `lab check`, the judgement of a finished run (with or without a fault).
+//! - [`netem`]: `lab netem`, packet loss and delay from user space where the kernel
+//!   lacks `sch_netem` (the compose lab's lossy-link fault), over [`nfqueue`].
 
 mod check;
 mod cli;
+mod netem;
+mod nfqueue;
 mod output;
 mod plan;
 mod report;
@@ -35,5 +39,6 @@ fn main() -> ExitCode {
     match cli.command {
         cli::Command::Up(args) => up::up(args),
         cli::Command::Check(args) => check::check(args),
+        cli::Command::Netem(args) => netem::run(args),
     }
 }
