@@ -7,7 +7,8 @@
 #   2. pause        one agent's container paused for 5 s (a hung robot computer)
 #   3. kill         one agent's container killed, started again 5 s later
 #   4. lossy-link   30% packet loss and 100 ms delay on one agent's link for 5 s
-#                   (tc netem in the container's network namespace, from the host)
+#                   (tc netem in the container's network namespace, from the host; on a
+#                   kernel without sch_netem, iptables NFQUEUE and `lab netem`)
 #   5. router       the router's container restarted
 #
 # Each run is judged by `lab check` (deploy/lab/src/check.rs): no two robot centres
@@ -57,6 +58,7 @@ fi
 compose() { "${COMPOSE[@]}" -p "$PROJECT" "${FILES[@]}" "$@"; }
 
 teardown() {
+  if [[ -n "${NETEM_PID:-}" ]]; then kill -TERM "$NETEM_PID" 2>/dev/null || true; fi
   compose down --volumes --remove-orphans --timeout 5 >/dev/null 2>&1 || true
 }
 trap 'teardown; rm -f "${TMP_ERR:-}"' EXIT
@@ -181,6 +183,13 @@ lift_kill() {
 TMP_ERR="$(mktemp)"
 LOSSY_PID=""
 LOSSY_HOW=""
+NETEM_PID=""
+NETEM_LOG=""
+# The same fault from user space where the kernel has no sch_netem: iptables queues
+# every packet leaving eth0 (what a root netem qdisc on eth0 sees) to `lab netem`,
+# which drops 30% and holds the rest 100 ms (deploy/lab/src/netem.rs). With
+# --queue-bypass the packets pass untouched whenever lab netem is not running.
+NFQUEUE_RULE=(OUTPUT -o eth0 -j NFQUEUE --queue-num 0 --queue-bypass)
 apply_lossy-link() {
   LOSSY_PID="$(state "$(cid "$1")" '{{.State.Pid}}')"
   local err
@@ -188,12 +197,22 @@ apply_lossy-link() {
     LOSSY_HOW=netem
     NOTE="tc netem loss 30% delay 100ms on eth0"
   elif [[ "$err" == *"qdisc kind is unknown"* ]]; then
-    # This kernel has no sch_netem (nor tc classifiers): drop 30% of the packets
-    # both ways with iptables instead. No delay can be added here.
-    nsenter -t "$LOSSY_PID" -n iptables -I OUTPUT -m statistic --mode random --probability 0.3 -j DROP
-    nsenter -t "$LOSSY_PID" -n iptables -I INPUT -m statistic --mode random --probability 0.3 -j DROP
-    LOSSY_HOW=iptables
-    NOTE="the kernel lacks sch_netem: 30% loss both ways by iptables, NO 100 ms delay"
+    NETEM_LOG="$OUT_ROOT/lossy-link.netem.log"
+    nsenter -t "$LOSSY_PID" -n "$BIN/lab" netem --queue 0 --loss 0.3 --delay-ms 100 --seed 4 \
+      2>"$NETEM_LOG" &
+    NETEM_PID=$!
+    # Queue the packets only once lab netem has bound the queue (it says so first).
+    local end=$((SECONDS + 10))
+    until grep -q 'lab netem: queue' "$NETEM_LOG" 2>/dev/null; do
+      if ! kill -0 "$NETEM_PID" 2>/dev/null || ((SECONDS >= end)); then
+        NOTE="lab netem did not start: $(tail -3 "$NETEM_LOG" 2>/dev/null)"
+        return 1
+      fi
+      sleep 0.05
+    done
+    nsenter -t "$LOSSY_PID" -n iptables -I "${NFQUEUE_RULE[@]}"
+    LOSSY_HOW=nfqueue
+    NOTE="the kernel lacks sch_netem: loss 30% delay 100ms on eth0 by iptables NFQUEUE and lab netem"
   else
     echo "tc netem: $err" >&2
     return 1
@@ -203,8 +222,10 @@ lift_lossy-link() {
   if [[ "$LOSSY_HOW" == netem ]]; then
     nsenter -t "$LOSSY_PID" -n tc qdisc del dev eth0 root
   else
-    nsenter -t "$LOSSY_PID" -n iptables -D OUTPUT -m statistic --mode random --probability 0.3 -j DROP
-    nsenter -t "$LOSSY_PID" -n iptables -D INPUT -m statistic --mode random --probability 0.3 -j DROP
+    nsenter -t "$LOSSY_PID" -n iptables -D "${NFQUEUE_RULE[@]}"
+    kill -TERM "$NETEM_PID" 2>/dev/null || true
+    wait "$NETEM_PID" 2>/dev/null || true
+    NOTE="$NOTE ($(grep -o '[0-9]* packets seen, [0-9]* dropped, [0-9]* passed' "$NETEM_LOG" || echo 'no counts'))"
   fi
 }
 apply_router() { docker stop --time 5 "$(cid router)" >/dev/null; }
