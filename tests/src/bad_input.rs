@@ -229,9 +229,14 @@ pub async fn flood(
             if stop.load(Ordering::Relaxed) {
                 break;
             }
+            // Block, not Drop: under Drop, Zenoh may drop some fragments of a
+            // multi-megabyte put, and once (in CI) the test's link to one agent then
+            // delivered nothing more for the 30 s of the flood, so that agent was never
+            // flooded. Block gets every payload to every process, at the pace of the
+            // slowest one.
             let r = session
                 .put(k.as_str(), p.clone())
-                .congestion_control(CongestionControl::Drop)
+                .congestion_control(CongestionControl::Block)
                 .await;
             if r.is_ok() {
                 stats.messages.fetch_add(1, Ordering::Relaxed);
