@@ -210,7 +210,11 @@ apply_lossy-link() {
       fi
       sleep 0.05
     done
-    nsenter -t "$LOSSY_PID" -n iptables -I "${NFQUEUE_RULE[@]}"
+    if ! err="$(nsenter -t "$LOSSY_PID" -n iptables -I "${NFQUEUE_RULE[@]}" 2>&1)"; then
+      NOTE="iptables -I ${NFQUEUE_RULE[*]}: $err"
+      kill -TERM "$NETEM_PID" 2>/dev/null || true
+      return 1
+    fi
     LOSSY_HOW=nfqueue
     NOTE="the kernel lacks sch_netem: loss 30% delay 100ms on eth0 by iptables NFQUEUE and lab netem"
   else
@@ -222,10 +226,15 @@ lift_lossy-link() {
   if [[ "$LOSSY_HOW" == netem ]]; then
     nsenter -t "$LOSSY_PID" -n tc qdisc del dev eth0 root
   else
-    nsenter -t "$LOSSY_PID" -n iptables -D "${NFQUEUE_RULE[@]}"
+    local rc=0 err
+    err="$(nsenter -t "$LOSSY_PID" -n iptables -D "${NFQUEUE_RULE[@]}" 2>&1)" || rc=$?
     kill -TERM "$NETEM_PID" 2>/dev/null || true
     wait "$NETEM_PID" 2>/dev/null || true
     NOTE="$NOTE ($(grep -o '[0-9]* packets seen, [0-9]* dropped, [0-9]* passed' "$NETEM_LOG" || echo 'no counts'))"
+    if ((rc != 0)); then
+      NOTE="$NOTE; iptables -D: $err"
+      return 1
+    fi
   fi
 }
 apply_router() { docker stop --time 5 "$(cid router)" >/dev/null; }
