@@ -18,26 +18,8 @@ pub const HALL_H: f64 = 20.0;
 pub const OBSTACLE_RADIUS: f64 = 0.5;
 pub const DT: f64 = 0.05;
 
-/// splitmix64: a small seeded generator, so the hall is the same on every machine.
-#[derive(Debug, Clone)]
-pub struct SplitMix(u64);
-
-impl SplitMix {
-    pub fn new(seed: u64) -> Self {
-        SplitMix(seed)
-    }
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+/// The seeded generator, so the hall is the same on every machine.
+pub use socioform_core::rng::SplitMix;
 
 /// The hall scenario with `n` robots from `seed`: centres at least 0.5 m apart and
 /// 0.3 m clear of the obstacle's surface, uniform in [1, 39] × [1, 19].

@@ -21,6 +21,7 @@
 //!   points of a plane at a height and back.
 //! - [`scenario`]: scenario files (TOML text) → a checked [`scenario::Scenario`].
 //! - [`error`]: the configuration errors.
+//! - [`rng`]: a small seeded generator (SplitMix64), for what the callers draw.
 
 pub mod camera;
 pub mod consensus;
@@ -28,6 +29,7 @@ pub mod control;
 pub mod error;
 pub mod geometry;
 pub mod params;
+pub mod rng;
 pub mod safety;
 pub mod scenario;
 pub mod social_force;

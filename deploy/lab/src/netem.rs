@@ -19,6 +19,7 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use clap::Args;
+use socioform_core::rng::SplitMix;
 
 /// `lab netem`'s command line.
 #[derive(Debug, Clone, Args)]
@@ -65,7 +66,7 @@ pub enum Fate {
 pub struct Link {
     delay: Duration,
     loss: f64,
-    rng: SplitMix64,
+    rng: SplitMix,
     last_due: Option<Instant>,
 }
 
@@ -74,7 +75,7 @@ impl Link {
         Link {
             delay,
             loss: loss.clamp(0.0, 1.0),
-            rng: SplitMix64(seed),
+            rng: SplitMix::new(seed),
             last_due: None,
         }
     }
@@ -83,7 +84,7 @@ impl Link {
     /// the one that came before it, so the link keeps their order even if the
     /// clock is read out of order.
     pub fn admit(&mut self, now: Instant) -> Fate {
-        if self.rng.next_unit() < self.loss {
+        if self.rng.next_f64() < self.loss {
             return Fate::Drop;
         }
         let mut due = now + self.delay;
@@ -92,26 +93,6 @@ impl Link {
         }
         self.last_due = Some(due);
         Fate::PassAt(due)
-    }
-}
-
-/// A small, fast, seedable generator (Steele, Lea and Flood's SplitMix64); good
-/// enough for loss draws.
-#[derive(Debug)]
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn next_unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 }
 
