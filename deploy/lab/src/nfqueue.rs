@@ -191,9 +191,20 @@ pub use socket::Socket;
 mod socket {
     use std::io;
     use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
-    use std::time::Duration;
+    use std::time::{Duration, Instant};
 
     use super::{config, parse, verdict, Config, Received, Verdict};
+
+    /// How long the kernel gets to acknowledge a configuration request.
+    const ACK_WAIT: Duration = Duration::from_secs(5);
+
+    /// The kernel's netlink address (port id 0).
+    fn kernel() -> libc::sockaddr_nl {
+        // SAFETY: sockaddr_nl is plain data; all zeroes is a valid value.
+        let mut addr: libc::sockaddr_nl = unsafe { std::mem::zeroed() };
+        addr.nl_family = libc::AF_NETLINK as libc::sa_family_t;
+        addr
+    }
 
     /// A netlink socket bound to one netfilter queue.
     pub struct Socket {
@@ -220,8 +231,8 @@ mod socket {
             }
             // SAFETY: `raw` is a fresh fd nobody else owns.
             let fd = unsafe { OwnedFd::from_raw_fd(raw) };
-            let mut addr: libc::sockaddr_nl = unsafe { std::mem::zeroed() };
-            addr.nl_family = libc::AF_NETLINK as libc::sa_family_t;
+            // Port id 0 here lets the kernel pick this socket's.
+            let addr = kernel();
             // SAFETY: bind(2) with a sockaddr_nl of the right size.
             let rc = unsafe {
                 libc::bind(
@@ -267,8 +278,7 @@ mod socket {
         }
 
         fn send(&self, msg: &[u8]) -> io::Result<()> {
-            let mut addr: libc::sockaddr_nl = unsafe { std::mem::zeroed() };
-            addr.nl_family = libc::AF_NETLINK as libc::sa_family_t;
+            let addr = kernel();
             // SAFETY: sendto(2) with a valid buffer and a sockaddr_nl of the right size.
             let rc = unsafe {
                 libc::sendto(
@@ -286,14 +296,23 @@ mod socket {
             Ok(())
         }
 
-        /// Sends a configuration request and waits for its ack. Packets that
-        /// arrive meanwhile are let through (this happens only at bind time).
+        /// Sends a configuration request and waits up to [`ACK_WAIT`] for its ack.
+        /// Packets that arrive meanwhile are let through (they come only while
+        /// binding or unbinding).
         fn request(&mut self, what: Config) -> io::Result<()> {
             self.seq += 1;
             let seq = self.seq;
             self.send(&config(self.queue, seq, what))?;
+            let deadline = Instant::now() + ACK_WAIT;
             loop {
-                let got = self.recv(Some(Duration::from_secs(5)))?;
+                let left = deadline.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    return Err(io::Error::new(
+                        io::ErrorKind::TimedOut,
+                        format!("the kernel did not answer {what:?} within {ACK_WAIT:?}"),
+                    ));
+                }
+                let got = self.recv(Some(left))?;
                 for id in got.packets {
                     self.verdict(id, Verdict::Accept)?;
                 }
