@@ -4,11 +4,12 @@
 
 use crate::codec::{decode, encode};
 use crate::msg::{
-    Clock, Message, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, Truth, VcState,
+    Clock, CmdBatch, Message, ObstaclePose, PoseBatch, Reference, RobotPose, RobotState, StepCmd,
+    Truth, VcState,
 };
 
 /// The decoders by the name of their fuzz target.
-pub const TARGETS: [&str; 8] = [
+pub const TARGETS: [&str; 10] = [
     "decode_robot_pose",
     "decode_obstacle_pose",
     "decode_vc_state",
@@ -17,6 +18,8 @@ pub const TARGETS: [&str; 8] = [
     "decode_step_cmd",
     "decode_truth",
     "decode_clock",
+    "decode_pose_batch",
+    "decode_cmd_batch",
 ];
 
 /// Decodes `bytes` as `M` and checks what is accepted; panics on a broken law.
@@ -44,6 +47,8 @@ pub fn check_target(target: &str, bytes: &[u8]) -> bool {
         "decode_step_cmd" => check_decode::<StepCmd>(bytes),
         "decode_truth" => check_decode::<Truth>(bytes),
         "decode_clock" => check_decode::<Clock>(bytes),
+        "decode_pose_batch" => check_decode::<PoseBatch>(bytes),
+        "decode_cmd_batch" => check_decode::<CmdBatch>(bytes),
         _ => return false,
     }
     true

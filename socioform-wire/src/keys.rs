@@ -48,6 +48,10 @@ impl Keys {
     pub fn obstacle_pose_all(&self) -> String {
         format!("{}/vlm/obstacle/*/pose", self.ns)
     }
+    /// Every pose of one localization instant ([`crate::PoseBatch`]).
+    pub fn pose_batch(&self) -> String {
+        format!("{}/vlm/poses", self.ns)
+    }
     pub fn vc_state(&self, group: &str) -> String {
         format!("{}/vc/{group}/state", self.ns)
     }
@@ -71,6 +75,14 @@ impl Keys {
     }
     pub fn robot_cmd_all(&self) -> String {
         format!("{}/robot/*/cmd", self.ns)
+    }
+    /// The commands of an agent process hosting several robots, `host` its lowest
+    /// id ([`crate::CmdBatch`]).
+    pub fn cmd_batch(&self, host: u32) -> String {
+        format!("{}/agent/{host}/cmds", self.ns)
+    }
+    pub fn cmd_batch_all(&self) -> String {
+        format!("{}/agent/*/cmds", self.ns)
     }
     pub fn sim_truth(&self, id: u32) -> String {
         format!("{}/sim/robot/{id}/truth", self.ns)
@@ -127,6 +139,8 @@ mod tests {
         assert_eq!(k.sim_camera(), "socioform/sim/camera");
         assert_eq!(k.alive("agent", "4"), "socioform/alive/agent/4");
         assert_eq!(k.config_adjacency(), "socioform/config/adjacency");
+        assert_eq!(k.pose_batch(), "socioform/vlm/poses");
+        assert_eq!(k.cmd_batch(5), "socioform/agent/5/cmds");
         assert_eq!(k.id_at("socioform/robot/12/cmd", 1), Some(12));
         assert_eq!(k.id_at("socioform/vlm/robot/7/pose", 2), Some(7));
         assert_eq!(k.id_at("other/robot/12/cmd", 1), None);

@@ -234,6 +234,97 @@ impl Clock {
     }
 }
 
+/// Most entries one batch ([`PoseBatch`], [`CmdBatch`]) may carry; a lab with
+/// more robots sends several batches.
+pub const MAX_BATCH: usize = 256;
+
+/// Checks the entries of a batch: each passes its own message's checks, carries
+/// this crate's schema version, and no id repeats.
+fn check_entries<M: Message>(
+    kind: &'static str,
+    entries: &[M],
+    id: impl Fn(&M) -> u32,
+) -> Result<(), WireError> {
+    if entries.len() > MAX_BATCH {
+        return Err(WireError::OutOfRange {
+            field: "entries",
+            value: entries.len() as f64,
+        });
+    }
+    let mut seen = std::collections::HashSet::with_capacity(entries.len());
+    for m in entries {
+        if m.schema() != crate::SCHEMA {
+            return Err(WireError::WrongSchema {
+                found: m.schema(),
+                expected: crate::SCHEMA,
+            });
+        }
+        m.check()?;
+        if !seen.insert(id(m)) {
+            return Err(WireError::Malformed {
+                kind,
+                message: format!("id {} repeats", id(m)),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// `<ns>/vlm/poses`: every pose of one localization instant in one message (a
+/// camera frame's markers, or one simulated instant), published by the localizer
+/// just before the same poses on their own keys. A consumer that hears every robot
+/// (an agent) answers the whole instant from one message instead of one per
+/// robot; the per-robot keys stay for tools and anyone who localizes by
+/// themselves. At most [`MAX_BATCH`] robots and as many obstacles per message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseBatch {
+    pub schema: u32,
+    pub stamp: f64,
+    pub robots: Vec<RobotPose>,
+    pub obstacles: Vec<ObstaclePose>,
+}
+message!(PoseBatch, "pose-batch", []);
+impl PoseBatch {
+    /// The poses of one instant as batches of at most [`MAX_BATCH`] robots and as
+    /// many obstacles each; none if there are no poses.
+    pub fn split(stamp: f64, robots: &[RobotPose], obstacles: &[ObstaclePose]) -> Vec<PoseBatch> {
+        let n = robots.len().max(obstacles.len()).div_ceil(MAX_BATCH);
+        (0..n)
+            .map(|k| {
+                let part = |len: usize| (k * MAX_BATCH).min(len)..((k + 1) * MAX_BATCH).min(len);
+                PoseBatch {
+                    schema: crate::SCHEMA,
+                    stamp,
+                    robots: robots[part(robots.len())].to_vec(),
+                    obstacles: obstacles[part(obstacles.len())].to_vec(),
+                }
+            })
+            .collect()
+    }
+
+    fn extra_check(&self) -> Result<(), WireError> {
+        check_entries(Self::KIND, &self.robots, |m| m.id)?;
+        check_entries(Self::KIND, &self.obstacles, |m| m.id)
+    }
+}
+
+/// `<ns>/agent/<host>/cmds`: the commands of one decision of an agent process that
+/// hosts several robots (`agent --ids`; `<host>` is its lowest id), published just
+/// before the same commands on `<ns>/robot/<id>/cmd`, so that sim-world hears a
+/// whole tick's answers in one message. At most [`MAX_BATCH`] commands.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CmdBatch {
+    pub schema: u32,
+    pub stamp: f64,
+    pub cmds: Vec<StepCmd>,
+}
+message!(CmdBatch, "cmd-batch", []);
+impl CmdBatch {
+    fn extra_check(&self) -> Result<(), WireError> {
+        check_entries(Self::KIND, &self.cmds, |m| m.id)
+    }
+}
+
 /// Most robots an [`Adjacency`] may name.
 pub const MAX_ADJACENCY_ROBOTS: usize = 1024;
 
@@ -348,5 +439,124 @@ mod adjacency_tests {
         g.ids = vec![];
         g.adjacency = vec![];
         assert!(refused(g), "empty");
+    }
+}
+
+#[cfg(test)]
+mod batch_tests {
+    use super::*;
+    use crate::{decode, encode, SCHEMA};
+
+    fn pose(id: u32) -> RobotPose {
+        RobotPose {
+            schema: SCHEMA,
+            stamp: 2.0,
+            id,
+            x: 1.0,
+            y: 2.0,
+            theta: 0.0,
+            vx: 0.1,
+            vy: 0.0,
+            quality: 1.0,
+        }
+    }
+
+    fn cmd(id: u32) -> StepCmd {
+        StepCmd {
+            schema: SCHEMA,
+            stamp: 2.0,
+            id,
+            step_x: 0.05,
+            step_y: 0.0,
+            step_theta: 0.0,
+            period: 0.5,
+            answers: 2.0,
+        }
+    }
+
+    fn batch(robots: Vec<RobotPose>) -> PoseBatch {
+        PoseBatch {
+            schema: SCHEMA,
+            stamp: 2.0,
+            robots,
+            obstacles: vec![ObstaclePose {
+                schema: SCHEMA,
+                stamp: 2.0,
+                id: 1,
+                x: 0.0,
+                y: 0.0,
+                radius: 0.15,
+            }],
+        }
+    }
+
+    #[test]
+    fn batches_round_trip_and_a_full_one_fits_the_payload_limit() {
+        let b = batch((1..=MAX_BATCH as u32).map(pose).collect());
+        let bytes = encode(&b);
+        assert!(bytes.len() < crate::MAX_JSON_BYTES, "{} bytes", bytes.len());
+        assert_eq!(decode::<PoseBatch>(&bytes), Ok(b));
+        let c = CmdBatch {
+            schema: SCHEMA,
+            stamp: 2.0,
+            cmds: (1..=MAX_BATCH as u32).map(cmd).collect(),
+        };
+        let bytes = encode(&c);
+        assert!(bytes.len() < crate::MAX_JSON_BYTES, "{} bytes", bytes.len());
+        assert_eq!(decode::<CmdBatch>(&bytes), Ok(c));
+    }
+
+    #[test]
+    fn an_instant_splits_into_batches_that_each_decode() {
+        let robots: Vec<RobotPose> = (1..=2 * MAX_BATCH as u32 + 3).map(pose).collect();
+        let obstacles = batch(vec![]).obstacles;
+        let parts = PoseBatch::split(2.0, &robots, &obstacles);
+        assert_eq!(parts.len(), 3);
+        let back: Vec<RobotPose> = parts.iter().flat_map(|b| b.robots.clone()).collect();
+        assert_eq!(back, robots);
+        assert_eq!(parts.iter().map(|b| b.obstacles.len()).sum::<usize>(), 1);
+        for b in &parts {
+            assert!(decode::<PoseBatch>(&encode(b)).is_ok());
+        }
+        assert!(PoseBatch::split(2.0, &[], &[]).is_empty());
+        assert_eq!(PoseBatch::split(2.0, &[], &obstacles).len(), 1);
+    }
+
+    #[test]
+    fn a_batch_with_one_bad_entry_is_refused_whole() {
+        let cause = |b: &PoseBatch| decode::<PoseBatch>(&encode(b)).map_err(|e| e.cause());
+        let mut b = batch(vec![pose(1), pose(2)]);
+        assert!(cause(&b).is_ok());
+        b.robots[1].x = f64::NAN;
+        assert_eq!(cause(&b), Err("malformed"), "NaN encodes as null");
+        b.robots[1].x = 1e300;
+        assert_eq!(cause(&b), Err("out-of-range"));
+        b.robots[1].x = 0.0;
+        b.robots[1].quality = 2.0;
+        assert_eq!(cause(&b), Err("out-of-range"));
+        b.robots[1].quality = 1.0;
+        b.robots[1].schema = 2;
+        assert_eq!(cause(&b), Err("wrong-schema"));
+        b.robots[1].schema = SCHEMA;
+        b.robots[1].id = 1;
+        assert_eq!(cause(&b), Err("malformed"), "a repeated id");
+        b.robots[1].id = 2;
+        b.obstacles[0].radius = -1.0;
+        assert_eq!(cause(&b), Err("out-of-range"));
+        let big = batch((1..=MAX_BATCH as u32 + 1).map(pose).collect());
+        assert!(
+            decode::<PoseBatch>(&encode(&big)).is_err(),
+            "too many entries"
+        );
+        let mut c = CmdBatch {
+            schema: SCHEMA,
+            stamp: 2.0,
+            cmds: vec![cmd(1), cmd(2)],
+        };
+        c.cmds[0].period = 0.0;
+        assert_eq!(
+            decode::<CmdBatch>(&encode(&c)).map_err(|e| e.cause()),
+            Err("out-of-range")
+        );
     }
 }
