@@ -19,7 +19,8 @@ use socioform_core::walking::StepCommand;
 use socioform_core::{Params, Pose, Vec2};
 use socioform_net::Bus;
 use socioform_wire::{
-    Adjacency, Clock, Keys, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, SCHEMA,
+    Adjacency, Clock, CmdBatch, Keys, ObstaclePose, PoseBatch, Reference, RobotPose, RobotState,
+    StepCmd, MAX_BATCH, SCHEMA,
 };
 use tokio::sync::mpsc;
 
@@ -288,6 +289,11 @@ pub const FUTURE_TOLERANCE: f64 = 1.0;
 /// first (their commands go out before it).
 pub const STATE_DEFER: std::time::Duration = std::time::Duration::from_millis(5);
 
+/// How long (wall time) `<ns>/vlm/poses` may stay silent before the agent hears
+/// the per-robot pose keys again; while batches come, it does not, so that a
+/// hundred robots' poses reach it once per instant, not twice.
+pub const BATCH_SILENCE: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Options of a run.
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -300,6 +306,8 @@ pub struct Options {
 enum Event {
     Pose(RobotPose),
     Obstacle(ObstaclePose),
+    /// The poses of one instant in one message (`<ns>/vlm/poses`), their ids known.
+    Poses(Vec<RobotPose>, Vec<ObstaclePose>),
     Reference(Reference),
     State(RobotState),
     Adjacency(Adjacency),
@@ -402,11 +410,14 @@ pub async fn run(
             drops.drop_one("event", "queue-full", "agent is behind; dropping input");
         }
     };
-    {
-        let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
+    // The per-robot pose keys, heard until the localizer is heard putting whole
+    // instants on `<ns>/vlm/poses`, and again once it has been silent there for
+    // BATCH_SILENCE (a localizer of SPEC §4's keys only).
+    let subscribe_pose_keys = || {
+        let (tx, drops, k, bus) = (tx.clone(), bus.drops.clone(), keys.clone(), &bus);
         let known: std::collections::HashSet<u32> = scenario.robots.iter().map(|r| r.id).collect();
-        subs.push(
-            bus.subscribe::<RobotPose, _>(&keys.robot_pose_all(), move |key, m| {
+        async move {
+            bus.subscribe::<RobotPose, _>(&k.robot_pose_all(), move |key, m| {
                 if k.id_at(key, 2) != Some(m.id) {
                     drops.drop_one("robot-pose", "id-mismatch", key);
                     return;
@@ -417,9 +428,11 @@ pub async fn run(
                 }
                 forward(&tx, &drops, Event::Pose(m));
             })
-            .await?,
-        );
-    }
+            .await
+        }
+    };
+    let mut pose_keys = Some(subscribe_pose_keys().await?);
+    let mut batch_heard_at: Option<std::time::Instant> = None;
     {
         let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
         let known: std::collections::HashSet<u32> =
@@ -435,6 +448,28 @@ pub async fn run(
                     return;
                 }
                 forward(&tx, &drops, Event::Obstacle(m));
+            })
+            .await?,
+        );
+    }
+    {
+        // The whole instant in one message: the hosted robots are answered from it
+        // before the same poses arrive on their own keys (which then change nothing,
+        // as the step has answered that instant already).
+        let (tx, drops) = (tx.clone(), bus.drops.clone());
+        let robots: std::collections::HashSet<u32> = scenario.robots.iter().map(|r| r.id).collect();
+        let obstacles: std::collections::HashSet<u32> = world.obstacles.keys().copied().collect();
+        subs.push(
+            bus.subscribe::<PoseBatch, _>(&keys.pose_batch(), move |key, mut m| {
+                let (n, k) = (m.robots.len(), m.obstacles.len());
+                m.robots.retain(|p| robots.contains(&p.id));
+                m.obstacles.retain(|o| obstacles.contains(&o.id));
+                for _ in 0..(n - m.robots.len()) + (k - m.obstacles.len()) {
+                    drops.drop_one("pose-batch", "unknown-id", key);
+                }
+                if !m.robots.is_empty() || !m.obstacles.is_empty() {
+                    forward(&tx, &drops, Event::Poses(m.robots, m.obstacles));
+                }
             })
             .await?,
         );
@@ -496,6 +531,7 @@ pub async fn run(
                 .iter()
                 .map(|r| keys.robot_pose(r.id))
                 .chain(world.obstacles.keys().map(|&id| keys.obstacle_pose(id)))
+                .chain([keys.pose_batch()])
                 .chain(ref_keys.into_iter().map(|(_, key)| key))
                 .chain(wanted.iter().map(|&j| keys.robot_state(j)))
                 .chain([keys.sim_clock()]),
@@ -519,6 +555,12 @@ pub async fn run(
         let state = bus.publisher(&keys.robot_state(id)).await?;
         publishers.insert(id, (cmd, state));
     }
+    // An agent hosting several robots also puts each decision's commands in one
+    // message (`<ns>/agent/<lowest id>/cmds`), before the per-robot keys.
+    let cmd_batch = match opts.ids.iter().min() {
+        Some(&host) if opts.ids.len() > 1 => Some(bus.publisher(&keys.cmd_batch(host)).await?),
+        _ => None,
+    };
     tracing::info!(robots = ?opts.ids, "agent running");
 
     // States decided but not yet published (the newest per robot), and since when.
@@ -537,6 +579,12 @@ pub async fn run(
             _ = &mut shutdown => break,
             e = rx.recv() => match e { Some(e) => e, None => break },
             _ = watchdog.tick() => {
+                if pose_keys.is_none()
+                    && batch_heard_at.is_none_or(|t| t.elapsed() >= BATCH_SILENCE)
+                {
+                    tracing::info!("no pose batch heard for {BATCH_SILENCE:?}; hearing the per-robot pose keys again");
+                    pose_keys = Some(subscribe_pose_keys().await?);
+                }
                 // A robot whose own pose has gone stale stops (SPEC §5). Under a
                 // simulation clock, stale means older than the newest instant heard.
                 let now = if clock.simulated() { clock.heard() } else { clock.now() };
@@ -560,12 +608,31 @@ pub async fn run(
         // of a hundred robots at one instant) is decided on everything it brings and
         // every command goes out before any state.
         let batch_started = std::time::Instant::now();
-        let mut batch = vec![event];
-        while batch.len() < 8192 {
-            match rx.try_recv() {
-                Ok(e) => batch.push(e),
-                Err(_) => break,
+        let mut batch = Vec::new();
+        let mut next = Some(event);
+        while let Some(e) = next {
+            match e {
+                // A batch of poses enters as the messages it carries, obstacles first.
+                Event::Poses(robots, obstacles) => {
+                    batch_heard_at = Some(std::time::Instant::now());
+                    if let Some(sub) = pose_keys.take() {
+                        tracing::info!("the localizer puts whole instants on {}; not hearing the per-robot pose keys while it does", keys.pose_batch());
+                        let _ = sub.undeclare().await;
+                    }
+                    batch.extend(
+                        obstacles
+                            .into_iter()
+                            .map(Event::Obstacle)
+                            .chain(robots.into_iter().map(Event::Pose)),
+                    )
+                }
+                e => batch.push(e),
             }
+            next = if batch.len() < 8192 {
+                rx.try_recv().ok()
+            } else {
+                None
+            };
         }
         // A message stamped in the future of the followed clock is dropped (SPEC §4);
         // one stored earlier that the clock has since left behind (a wall-clock
@@ -575,6 +642,7 @@ pub async fn run(
         let mut due: Vec<u32> = Vec::new();
         for event in batch {
             let stamp = match &event {
+                Event::Poses(..) => continue,
                 Event::Obstacle(m) => m.stamp,
                 Event::Reference(m) => m.stamp,
                 Event::State(m) => m.stamp,
@@ -671,6 +739,7 @@ pub async fn run(
                         world.states.insert(m.id, m);
                     }
                 }
+                Event::Poses(..) => {}
                 Event::Pose(m) => {
                     let id = m.id;
                     if world
@@ -704,12 +773,24 @@ pub async fn run(
             };
             let d = r.decide(&params, &world, m, now, &opts.timeouts, bus.drops.total());
             log_mode(&mut logged, &d);
-            tracing::debug!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
+            tracing::trace!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
             decisions.push(d);
         }
         // The commands first: they are what the robots wait for. The states follow
         // once no input is waiting (or after STATE_DEFER at most), so a burst of
         // poses is answered with every command before the states of any of them.
+        let decided_at = batch_started.elapsed();
+        if let Some(batch_pub) = &cmd_batch {
+            for chunk in decisions.chunks(MAX_BATCH) {
+                let m = CmdBatch {
+                    schema: SCHEMA,
+                    stamp: chunk.iter().map(|d| d.cmd.stamp).fold(f64::MIN, f64::max),
+                    cmds: chunk.iter().map(|d| d.cmd.clone()).collect(),
+                };
+                bus.send(batch_pub, &m).await?;
+            }
+        }
+        let batch_sent_at = batch_started.elapsed();
         for d in &decisions {
             if let Some((cmd, _)) = publishers.get(&d.cmd.id) {
                 bus.send(cmd, &d.cmd).await?;
@@ -733,8 +814,10 @@ pub async fn run(
             }
         }
         if decided > 0 {
-            tracing::trace!(
+            tracing::debug!(
                 decisions = decided,
+                decided_us = decided_at.as_micros() as u64,
+                batch_sent_us = batch_sent_at.as_micros() as u64,
                 decided_and_commanded_us = decided_in.as_micros() as u64,
                 total_us = batch_started.elapsed().as_micros() as u64,
                 "batch"

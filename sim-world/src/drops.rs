@@ -15,6 +15,8 @@ pub fn key_group(kind: &str) -> &str {
         "step-cmd" => "robot/*/cmd",
         "truth" => "sim/robot/*/truth",
         "clock" => "sim/clock",
+        "pose-batch" => "vlm/poses",
+        "cmd-batch" => "agent/*/cmds",
         other => other,
     }
 }

@@ -22,7 +22,9 @@ use socioform_core::scenario::Scenario;
 use socioform_core::social_force::Obstacle;
 use socioform_core::walking::StepCommand;
 use socioform_net::Bus;
-use socioform_wire::{Clock, Keys, ObstaclePose, RobotPose, RobotState, StepCmd, SCHEMA};
+use socioform_wire::{
+    Clock, CmdBatch, Keys, ObstaclePose, PoseBatch, RobotPose, RobotState, StepCmd, SCHEMA,
+};
 use tokio::sync::Notify;
 
 use crate::bench::SplitMix;
@@ -63,6 +65,39 @@ struct Inbox {
     modes: HashMap<u32, String>,
 }
 
+/// Takes the commands heard into the inbox: one of a known robot, answering an
+/// instant already published, and not older than the one held.
+struct CmdTaker {
+    inbox: Arc<Mutex<Inbox>>,
+    arrived: Arc<Notify>,
+    drops: socioform_net::Drops,
+    known: std::collections::HashSet<u32>,
+    /// The current simulated time.
+    now_bits: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl CmdTaker {
+    fn take(&self, kind: &str, key: &str, m: StepCmd) {
+        if !self.known.contains(&m.id) {
+            self.drops.drop_one(kind, "unknown-id", key);
+            return;
+        }
+        let now = f64::from_bits(self.now_bits.load(std::sync::atomic::Ordering::Relaxed));
+        if m.answers > now + 1e-6 {
+            self.drops.drop_one(kind, "future-stamp", key);
+            return;
+        }
+        if let Ok(mut g) = self.inbox.lock() {
+            if g.cmds.get(&m.id).is_none_or(|old| m.answers >= old.answers) {
+                g.cmds.insert(m.id, m);
+            } else {
+                self.drops.drop_one(kind, "stale", key);
+            }
+        }
+        self.arrived.notify_one();
+    }
+}
+
 fn gauss(rng: &mut SplitMix) -> f64 {
     let u1 = rng.next_f64().max(1e-12);
     let u2 = rng.next_f64();
@@ -98,33 +133,32 @@ pub async fn run_live(
     // The current simulated time, for the command subscriber: a command that
     // answers an instant not yet published is dropped.
     let now_bits = Arc::new(std::sync::atomic::AtomicU64::new(0f64.to_bits()));
+    let taker = Arc::new(CmdTaker {
+        inbox: inbox.clone(),
+        arrived: arrived.clone(),
+        drops: bus.drops.clone(),
+        known: known.clone(),
+        now_bits: now_bits.clone(),
+    });
     let _cmd_sub = {
-        let (inbox, arrived, k, drops, known, now_bits) = (
-            inbox.clone(),
-            arrived.clone(),
-            keys.clone(),
-            bus.drops.clone(),
-            known.clone(),
-            now_bits.clone(),
-        );
+        let (taker, k) = (taker.clone(), keys.clone());
         bus.subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |key, m| {
-            if k.id_at(key, 1) != Some(m.id) || !known.contains(&m.id) {
-                drops.drop_one("step-cmd", "unknown-id", key);
+            if k.id_at(key, 1) != Some(m.id) {
+                taker.drops.drop_one("step-cmd", "unknown-id", key);
                 return;
             }
-            let now = f64::from_bits(now_bits.load(std::sync::atomic::Ordering::Relaxed));
-            if m.answers > now + 1e-6 {
-                drops.drop_one("step-cmd", "future-stamp", key);
-                return;
+            taker.take("step-cmd", key, m);
+        })
+        .await?
+    };
+    // The commands of an agent hosting several robots, in one message each
+    // decision; the same commands follow on the per-robot keys.
+    let _cmd_batch_sub = {
+        let taker = taker.clone();
+        bus.subscribe::<CmdBatch, _>(&keys.cmd_batch_all(), move |key, m| {
+            for c in m.cmds {
+                taker.take("cmd-batch", key, c);
             }
-            if let Ok(mut g) = inbox.lock() {
-                if g.cmds.get(&m.id).is_none_or(|old| m.answers >= old.answers) {
-                    g.cmds.insert(m.id, m);
-                } else {
-                    drops.drop_one("step-cmd", "stale", key);
-                }
-            }
-            arrived.notify_one();
         })
         .await?
     };
@@ -145,6 +179,7 @@ pub async fn run_live(
         .expect(
             ids.iter()
                 .flat_map(|&id| [keys.robot_cmd(id), keys.robot_state(id)]),
+            // (the batches' keys are one per agent process, not known in advance)
         )
         .await?;
 
@@ -424,6 +459,8 @@ struct InstantPublishers {
     /// Per scenario obstacle, in the scenario's order; only the round ones are
     /// published (walls are known from the scenario).
     obstacles: Vec<Option<zenoh::pubsub::Publisher<'static>>>,
+    /// Every pose of the instant in one message (`<ns>/vlm/poses`).
+    poses: zenoh::pubsub::Publisher<'static>,
 }
 
 impl InstantPublishers {
@@ -444,6 +481,7 @@ impl InstantPublishers {
         }
         Ok(InstantPublishers {
             clock: bus.publisher(&keys.sim_clock()).await?,
+            poses: bus.publisher(&keys.pose_batch()).await?,
             robots,
             obstacles,
         })
@@ -485,31 +523,35 @@ async fn publish_instant(
         }
     }
     if opts.localization == "truth" && !silent {
-        for (r, (_, pose_pub)) in world.robots.iter().zip(&publishers.robots) {
-            let (nx, ny, nt) = if opts.pose_noise_m > 0.0 || opts.pose_noise_deg > 0.0 {
-                (
-                    gauss(rng) * opts.pose_noise_m,
-                    gauss(rng) * opts.pose_noise_m,
-                    gauss(rng) * opts.pose_noise_deg.to_radians(),
-                )
-            } else {
-                (0.0, 0.0, 0.0)
-            };
-            let pose = RobotPose {
-                schema: SCHEMA,
-                stamp: t,
-                id: r.id,
-                x: r.pose.x + nx,
-                y: r.pose.y + ny,
-                theta: socioform_core::geometry::wrap_angle(r.pose.theta + nt),
-                vx: r.perceived_velocity.x,
-                vy: r.perceived_velocity.y,
-                quality: 1.0,
-            };
-            bus.send(pose_pub, &pose).await?;
-        }
+        let robots: Vec<RobotPose> = world
+            .robots
+            .iter()
+            .map(|r| {
+                let (nx, ny, nt) = if opts.pose_noise_m > 0.0 || opts.pose_noise_deg > 0.0 {
+                    (
+                        gauss(rng) * opts.pose_noise_m,
+                        gauss(rng) * opts.pose_noise_m,
+                        gauss(rng) * opts.pose_noise_deg.to_radians(),
+                    )
+                } else {
+                    (0.0, 0.0, 0.0)
+                };
+                RobotPose {
+                    schema: SCHEMA,
+                    stamp: t,
+                    id: r.id,
+                    x: r.pose.x + nx,
+                    y: r.pose.y + ny,
+                    theta: socioform_core::geometry::wrap_angle(r.pose.theta + nt),
+                    vx: r.perceived_velocity.x,
+                    vy: r.perceived_velocity.y,
+                    quality: 1.0,
+                }
+            })
+            .collect();
         let every = (1.0 / world.scenario.dt).round().max(1.0) as u64;
         let k = (t / world.scenario.dt).round() as u64;
+        let mut obstacles = Vec::new();
         if k % every == 0 || !running {
             for ((o, spec), obstacle_pub) in world
                 .shapes()
@@ -528,9 +570,21 @@ async fn publish_instant(
                         y: center.y,
                         radius,
                     };
-                    bus.send(obstacle_pub, &m).await?;
+                    obstacles.push((obstacle_pub, m));
                 }
             }
+        }
+        // The whole instant first, in as few messages as fit, then each pose on
+        // its own key.
+        let obstacle_poses: Vec<ObstaclePose> = obstacles.iter().map(|(_, m)| m.clone()).collect();
+        for batch in PoseBatch::split(t, &robots, &obstacle_poses) {
+            bus.send(&publishers.poses, &batch).await?;
+        }
+        for (pose, (_, pose_pub)) in robots.iter().zip(&publishers.robots) {
+            bus.send(pose_pub, pose).await?;
+        }
+        for (obstacle_pub, m) in &obstacles {
+            bus.send(obstacle_pub, m).await?;
         }
     }
     for (r, (truth_pub, _)) in world.robots.iter().zip(&publishers.robots) {

@@ -264,7 +264,12 @@ impl RunRecording {
     /// one every [`CAMERA_EVERY_S`] of the frames' clock: a 1280×720 frame is
     /// 0.9 MB, so every frame would make a paper run's recording 700 MB.
     pub fn heard(&mut self, key: &str, payload: &[u8]) -> anyhow::Result<bool> {
-        if self.writer.is_finished() || Group::of(self.keys.namespace(), key) == Some(Group::Truth)
+        // Truth is recorded from the world itself; a batch repeats what its entries'
+        // own keys carry, which are recorded.
+        if self.writer.is_finished()
+            || Group::of(self.keys.namespace(), key) == Some(Group::Truth)
+            || key == self.keys.pose_batch()
+            || self.keys.chunk_at(key, 0) == Some("agent")
         {
             return Ok(false);
         }

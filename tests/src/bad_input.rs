@@ -44,6 +44,12 @@ fn template(kind: &str, id: u32, stamp: f64) -> Value {
         "truth" => json!({"schema": 1, "stamp": stamp, "id": id, "x": 40.0, "y": 40.0,
             "theta": 0.0, "vx": 0.0, "vy": 0.0}),
         "clock" => json!({"schema": 1, "stamp": stamp, "time_scale": 4.0, "running": true}),
+        // The batches carry entries of the id given (an unknown one, see `keys`).
+        "pose-batch" => json!({"schema": 1, "stamp": stamp,
+            "robots": [template("robot-pose", id, stamp)],
+            "obstacles": [template("obstacle-pose", id, stamp)]}),
+        "cmd-batch" => json!({"schema": 1, "stamp": stamp,
+            "cmds": [template("step-cmd", id, stamp)]}),
         _ => json!({"schema": 1, "stamp": stamp, "frame": "garbage"}),
     }
 }
@@ -54,6 +60,7 @@ fn number_field(kind: &str) -> &'static str {
         "step-cmd" => "step_x",
         "clock" => "time_scale",
         "obstacle-pose" => "radius",
+        "pose-batch" | "cmd-batch" => "stamp",
         _ => "x",
     }
 }
@@ -172,6 +179,10 @@ pub fn keys(ns: &str, robots: &[u32], obstacles: &[u32]) -> Vec<(String, &'stati
     for &id in obstacles.iter().chain([unknown].iter()) {
         out.push((format!("{ns}/vlm/obstacle/{id}/pose"), "obstacle-pose", id));
     }
+    // The batches: entries of the unknown id, so that even the well-formed ones
+    // among the bad payloads name no robot of the lab.
+    out.push((format!("{ns}/vlm/poses"), "pose-batch", unknown));
+    out.push((format!("{ns}/agent/1/cmds"), "cmd-batch", unknown));
     out.push((format!("{ns}/vc/formation/state"), "vc-state", 0));
     out.push((format!("{ns}/vc/nogroup/state"), "vc-state", 0));
     out.push((format!("{ns}/sim/clock"), "clock", 0));

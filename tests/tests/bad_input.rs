@@ -248,6 +248,15 @@ async fn garbage_on_every_key_crashes_nothing_and_reaches_no_robot() {
             );
         }
         assert!(report["dropped"]["by_key"]["robot/*/state"].is_object());
+        // The command batches: refused whole, or their entries of unknown robots.
+        let batch = &report["dropped"]["by_key"]["agent/*/cmds"];
+        for cause in ["malformed", "wrong-schema", "too-large", "unknown-id"] {
+            assert!(
+                batch[cause].as_u64().unwrap_or(0) > 0,
+                "sim-world counted no {cause} command batch: {}",
+                report["dropped"]
+            );
+        }
         // The agents and virtual-center log their summaries on exit.
         for name in ["agent-1", "agent-2", "agent-3", "agent-4", "virtual-center"] {
             let log = std::fs::read_to_string(lab.out.join(format!("{name}.err.log")))
@@ -260,6 +269,13 @@ async fn garbage_on_every_key_crashes_nothing_and_reaches_no_robot() {
                 summary.contains("/malformed") || summary.contains("/out-of-sequence"),
                 "{name}'s summary names no cause: {summary}"
             );
+            if name.starts_with("agent") {
+                assert!(
+                    summary.contains("pose-batch/unknown-id")
+                        && summary.contains("pose-batch/malformed"),
+                    "{name} counted no bad pose batch: {summary}"
+                );
+            }
         }
         assert_paper_acceptance(&report);
     }

@@ -8,7 +8,8 @@ use socioform_tests::{
     assert_paper_acceptance, binary, read_trajectories, run, scenario, scratch, workspace, LiveLab,
 };
 use socioform_wire::{
-    decode, Clock, Message, ObstaclePose, Reference, RobotPose, RobotState, StepCmd, Truth, VcState,
+    decode, Clock, CmdBatch, Message, ObstaclePose, PoseBatch, Reference, RobotPose, RobotState,
+    StepCmd, Truth, VcState,
 };
 
 fn check<M: Message>(bytes: &[u8]) -> Result<u32, String> {
@@ -39,6 +40,10 @@ async fn every_key_carries_payloads_that_decode_during_a_live_run() {
             let bytes = sample.payload().to_bytes();
             let (group, result) = match parts.as_slice() {
                 ["vlm", "robot", _, "pose"] => ("vlm/robot/*/pose", check::<RobotPose>(&bytes)),
+                ["vlm", "poses"] => ("vlm/poses", check::<PoseBatch>(&bytes)),
+                // Only an agent hosting several robots puts these; this lab has
+                // one robot per agent (checked below).
+                ["agent", _, "cmds"] => ("agent/*/cmds", check::<CmdBatch>(&bytes)),
                 ["vlm", "obstacle", _, "pose"] => {
                     ("vlm/obstacle/*/pose", check::<ObstaclePose>(&bytes))
                 }
@@ -84,6 +89,7 @@ async fn every_key_carries_payloads_that_decode_during_a_live_run() {
         .expect("liveliness");
     let groups = [
         "vlm/robot/*/pose",
+        "vlm/poses",
         "vlm/obstacle/*/pose",
         "vc/*/state",
         "vc/*/ref/*",
@@ -125,6 +131,11 @@ async fn every_key_carries_payloads_that_decode_during_a_live_run() {
     }
     let bad = bad.lock().expect("lock").clone();
     assert!(bad.is_empty(), "payloads that did not decode: {bad:?}");
+    assert_eq!(
+        seen.lock().expect("lock").get("agent/*/cmds"),
+        None,
+        "an agent hosting one robot puts no command batch"
+    );
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
 }
 

@@ -10,7 +10,7 @@ use socioform_core::Vec2;
 use socioform_tests::{assert_paper_acceptance, binary, free_port, scenario, scratch, workspace};
 use socioform_vision::render::{Kind, Renderer, Thing};
 use socioform_wire::camera::{encode_frame, Frame, FRAME_ENCODING};
-use socioform_wire::{decode, ObstaclePose, RobotPose};
+use socioform_wire::{decode, ObstaclePose, PoseBatch, RobotPose};
 
 fn robot(marker: u32, x: f64, y: f64, heading: f64) -> Thing {
     Thing::standing_robot(marker, Vec2::new(x, y), heading)
@@ -44,7 +44,13 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
         .callback(move |sample| {
             let bytes = sample.payload().to_bytes();
             let key = sample.key_expr().as_str().to_string();
-            if key.contains("/vlm/robot/") {
+            if key.ends_with("/vlm/poses") {
+                let b: PoseBatch = decode(&bytes).expect("a pose batch that decodes");
+                assert!(b
+                    .robots
+                    .iter()
+                    .all(|p| p.quality >= 0.0 && p.quality <= 1.0));
+            } else if key.contains("/vlm/robot/") {
                 let p: RobotPose = decode(&bytes).expect("a robot pose that decodes");
                 assert!(p.quality >= 0.0 && p.quality <= 1.0 && p.x.is_finite());
                 p2.lock().expect("lock").push((p.id, p.stamp, true));

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use socioform_net::{Bus, FollowedClock};
 use socioform_wire::camera::{decode_frame, Frame};
-use socioform_wire::{Clock, Keys};
+use socioform_wire::{Clock, Keys, PoseBatch};
 use tokio::sync::watch;
 
 use crate::source::{self, Source};
@@ -169,6 +169,11 @@ pub async fn run(
                 seq = h.seq,
                 "dropped a marker"
             );
+        }
+        // The whole frame first (what an agent hosting many robots answers from),
+        // then each pose on its own key.
+        for batch in PoseBatch::split(h.stamp, &poses.robots, &poses.obstacles) {
+            bus.put(&keys.pose_batch(), &batch).await?;
         }
         for p in &poses.robots {
             bus.put(&keys.robot_pose(p.id), p).await?;
