@@ -1,14 +1,16 @@
 //! The end-to-end latency benchmark over Zenoh on loopback (`sim-world
-//! bench-latency`): this process publishes, at a rate, a reference and a pose for
-//! each of N robots; one `agent --ids 1-N` process answers each pose with a
-//! command; the latency is the time from publishing a pose until the command that
-//! answers it arrives here. The baselines, measured in the same run and in turns
-//! with it, are raw Zenoh round trips between this process and a `bench-pong`
-//! process over loopback TCP with a payload of the same size, echoed in the
-//! subscriber's callback as Zenoh's `z_pong` does: the classic ping-pong (one
-//! message in flight, 2 ms apart), the ping-pong of one message per tick at the
-//! run's rate, and the ping-pong in the run's own pattern (N messages put back to
-//! back every tick, each echoed as it arrives), each plus the control steps' own
+//! bench-latency`): this process publishes, at a rate, the poses of N robots as
+//! the lab's localizer does (the instant in one `<ns>/vlm/poses` message, then each
+//! pose on its own key) and a reference for each; one `agent --ids 1-N` process
+//! answers each pose with a command (its batch on `<ns>/agent/1/cmds`, then each on
+//! `<ns>/robot/<id>/cmd`); the latency is the time from publishing a pose until the
+//! first command that answers it arrives here. The baselines, measured in the same
+//! run and in turns with it, are raw Zenoh round trips between this process and a
+//! `bench-pong` process over loopback TCP with a payload of one pose's size,
+//! echoed in the subscriber's callback as Zenoh's `z_pong` does: the classic
+//! ping-pong (one message in flight, 2 ms apart), the ping-pong of one message per
+//! tick at the run's rate, and N messages put back to back every tick, each echoed
+//! as it arrives (the per-robot keys' pattern), each plus the control steps' own
 //! time.
 
 use std::collections::HashMap;
@@ -25,7 +27,9 @@ use socioform_core::virtual_structure::Reference as CoreReference;
 use socioform_core::{Pose, Vec2};
 use socioform_net::clock::wall_now;
 use socioform_net::Bus;
-use socioform_wire::{encode, Keys, Reference, RobotPose, RobotState, StepCmd, SCHEMA};
+use socioform_wire::{
+    encode, CmdBatch, Keys, PoseBatch, Reference, RobotPose, RobotState, StepCmd, SCHEMA,
+};
 use zenoh::Wait;
 
 /// How long one turn of the run, and of each baseline, lasts.
@@ -42,6 +46,9 @@ pub struct LatencyLine {
     /// The turns the run and each baseline took (see `SEGMENT_SECONDS`).
     pub segments: usize,
     pub samples: usize,
+    /// Of `samples`, those whose command came first in the agent's batch
+    /// (`<ns>/agent/1/cmds`) rather than on its own key.
+    pub answered_by_batch: usize,
     pub lost: usize,
     pub p50_ms: f64,
     pub p99_ms: f64,
@@ -50,10 +57,14 @@ pub struct LatencyLine {
     /// The raw round trip of one message per tick at the run's rate.
     pub raw_rate_rtt_p50_ms: f64,
     pub raw_rate_rtt_p99_ms: f64,
-    /// The raw round trip in this run's pattern: `robots` messages per tick.
+    /// The raw round trip of `robots` messages put back to back every tick (the
+    /// per-robot keys' pattern).
     pub raw_burst_rtt_p50_ms: f64,
     pub raw_burst_rtt_p99_ms: f64,
     pub control_step_us: f64,
+    /// The size of one tick's `<ns>/vlm/poses` message (bytes; the largest, if the
+    /// tick takes several).
+    pub pose_batch_bytes: usize,
     /// How long publishing one tick's references and poses took (ms, median): the
     /// last pose of a tick leaves this long after the first.
     pub publish_tick_ms_p50: f64,
@@ -64,7 +75,7 @@ pub struct LatencyLine {
     /// step): the same target with the baseline's threads as idle between ticks as
     /// the run's.
     pub ratio_to_rate_target: f64,
-    /// p99 over (2 × the same-pattern ping-pong's p99 + `robots` control steps,
+    /// p99 over (2 × the per-robot-pattern ping-pong's p99 + `robots` control steps,
     /// since one agent process answers the whole tick): ≤ 1 meets the target
     /// against a baseline under the same load.
     pub ratio_to_burst_target: f64,
@@ -431,18 +442,38 @@ pub async fn bench_latency(
         let keys = Keys::new("latency").map_err(|e| anyhow!(e))?;
         let sent: Arc<Mutex<HashMap<(u32, u64), Instant>>> = Arc::default();
         let latencies: Arc<Mutex<Vec<f64>>> = Arc::default();
-        let (s2, l2) = (sent.clone(), latencies.clone());
-        let _sub = bus
-            .subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |_, m| {
-                let at = Instant::now();
-                if let Some(t0) = s2
+        // A command answers its pose when it first arrives, in the agent's batch
+        // or on its own key, as sim-world takes it.
+        let by_batch: Arc<std::sync::atomic::AtomicUsize> = Arc::default();
+        let answered = {
+            let (sent, latencies, by_batch) = (sent.clone(), latencies.clone(), by_batch.clone());
+            move |at: Instant, m: &StepCmd, batch: bool| {
+                if let Some(t0) = sent
                     .lock()
                     .ok()
                     .and_then(|mut g| g.remove(&(m.id, m.answers.to_bits())))
                 {
-                    if let Ok(mut l) = l2.lock() {
+                    if let Ok(mut l) = latencies.lock() {
                         l.push((at - t0).as_secs_f64() * 1e3);
                     }
+                    if batch {
+                        by_batch.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                }
+            }
+        };
+        let _sub = {
+            let answered = answered.clone();
+            bus.subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |_, m| {
+                answered(Instant::now(), &m, false);
+            })
+            .await?
+        };
+        let _batch_sub = bus
+            .subscribe::<CmdBatch, _>(&keys.cmd_batch_all(), move |_, m| {
+                let at = Instant::now();
+                for c in &m.cmds {
+                    answered(at, c, true);
                 }
             })
             .await?;
@@ -455,9 +486,13 @@ pub async fn bench_latency(
             })
             .await?
         };
-        // As sim-world does (`Bus::expect`).
+        // As sim-world does (`Bus::expect`), and the agent's batch key.
         let _expected = bus
-            .expect((1..=n as u32).flat_map(|id| [keys.robot_cmd(id), keys.robot_state(id)]))
+            .expect(
+                (1..=n as u32)
+                    .flat_map(|id| [keys.robot_cmd(id), keys.robot_state(id)])
+                    .chain([keys.cmd_batch(1)]),
+            )
             .await?;
         let mut agent = std::process::Command::new(agent_bin)
             .env(
@@ -495,41 +530,66 @@ pub async fn bench_latency(
             publishers.push((r, p));
         }
         let publishers = Arc::new(publishers);
+        let batch_pub = Arc::new(bus.publisher(&keys.pose_batch()).await?);
+        // One tick as the lab's localizer puts it: the instant's poses in one
+        // message, then each on its own key. A pose counts as sent when the first
+        // message that carries it is put.
         let publish = |warm: bool| {
-            let (bus, sent, publishers) = (bus.clone(), sent.clone(), publishers.clone());
+            let (bus, sent, publishers, batch_pub) = (
+                bus.clone(),
+                sent.clone(),
+                publishers.clone(),
+                batch_pub.clone(),
+            );
             async move {
                 let stamp = wall_now();
-                for (k, (ref_pub, pose_pub)) in publishers.iter().enumerate() {
+                let poses: Vec<RobotPose> = (1..=publishers.len() as u32)
+                    .map(|id| RobotPose {
+                        schema: SCHEMA,
+                        stamp,
+                        id,
+                        x: 0.0,
+                        y: 2.0 * id as f64,
+                        theta: 0.0,
+                        vx: 0.1,
+                        vy: 0.0,
+                        quality: 1.0,
+                    })
+                    .collect();
+                for batch in PoseBatch::split(stamp, &poses, &[]) {
+                    if !warm {
+                        if let Ok(mut g) = sent.lock() {
+                            let now = Instant::now();
+                            for p in &batch.robots {
+                                g.insert((p.id, stamp.to_bits()), now);
+                            }
+                        }
+                    }
+                    bus.send(&batch_pub, &batch).await?;
+                }
+                for (p, (_, pose_pub)) in poses.iter().zip(publishers.iter()) {
+                    bus.send(pose_pub, p).await?;
+                }
+                anyhow::Ok(())
+            }
+        };
+        let publish_references = || {
+            let (bus, publishers) = (bus.clone(), publishers.clone());
+            async move {
+                let stamp = wall_now();
+                for (k, (ref_pub, _)) in publishers.iter().enumerate() {
                     let id = k as u32 + 1;
-                    let y = 2.0 * id as f64;
                     let r = Reference {
                         schema: SCHEMA,
                         stamp,
                         group: format!("r{id}"),
                         id,
                         x: 0.0,
-                        y,
+                        y: 2.0 * id as f64,
                         vx: 0.1,
                         vy: 0.0,
                     };
                     bus.send(ref_pub, &r).await?;
-                    let p = RobotPose {
-                        schema: SCHEMA,
-                        stamp,
-                        id,
-                        x: 0.0,
-                        y,
-                        theta: 0.0,
-                        vx: 0.1,
-                        vy: 0.0,
-                        quality: 1.0,
-                    };
-                    if !warm {
-                        if let Ok(mut g) = sent.lock() {
-                            g.insert((id, stamp.to_bits()), Instant::now());
-                        }
-                    }
-                    bus.send(pose_pub, &p).await?;
                 }
                 anyhow::Ok(())
             }
@@ -539,6 +599,7 @@ pub async fn bench_latency(
         loop {
             latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
             sent.lock().map_err(|_| anyhow!("lock"))?.clear();
+            publish_references().await?;
             publish(false).await?;
             tokio::time::sleep(period).await;
             if latencies.lock().map_err(|_| anyhow!("lock"))?.len() >= n {
@@ -551,6 +612,7 @@ pub async fn bench_latency(
         }
         latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
+        by_batch.store(0, std::sync::atomic::Ordering::Relaxed);
         let sample = RobotPose {
             schema: SCHEMA,
             stamp: wall_now(),
@@ -562,6 +624,21 @@ pub async fn bench_latency(
             vy: 0.0,
             quality: 1.0,
         };
+        let pose_batch_bytes = PoseBatch::split(
+            sample.stamp,
+            &(1..=n as u32)
+                .map(|id| RobotPose {
+                    id,
+                    y: 2.0 * id as f64,
+                    ..sample.clone()
+                })
+                .collect::<Vec<_>>(),
+            &[],
+        )
+        .iter()
+        .map(|b| encode(b).len())
+        .max()
+        .unwrap_or(0);
         let mut raw = RawPing::open(encode(&sample).len(), extra).await?;
         // The run and its baselines take turns, one segment of each at a time,
         // so that a change in the machine's load falls on all of them alike. The
@@ -585,6 +662,10 @@ pub async fn bench_latency(
                 if tick > 0 {
                     publish_ms.push(t0.elapsed().as_secs_f64() * 1e3);
                 }
+                // The references half a tick later: in the lab they come from
+                // virtual-center's process, at its own rate and phase.
+                tokio::time::sleep_until((next + period / 2).into()).await;
+                publish_references().await?;
                 next += period;
                 tokio::time::sleep_until(next.into()).await;
             }
@@ -625,6 +706,7 @@ pub async fn bench_latency(
             rate_hz,
             segments,
             samples: l.len(),
+            answered_by_batch: by_batch.load(std::sync::atomic::Ordering::Relaxed),
             lost,
             p50_ms: r(p50),
             p99_ms: r(p99),
@@ -635,6 +717,7 @@ pub async fn bench_latency(
             raw_burst_rtt_p50_ms: r(quantile(&mut burst, 0.5)),
             raw_burst_rtt_p99_ms: r(burst99),
             control_step_us: r(step_us),
+            pose_batch_bytes,
             publish_tick_ms_p50: r(publish_p50),
             ratio_to_target: r(p99 / (2.0 * rtt99 + step_us / 1e3)),
             ratio_to_rate_target: r(p99 / (2.0 * rate99 + step_us / 1e3)),

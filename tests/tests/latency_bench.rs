@@ -32,6 +32,12 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
         "every registered pose is answered or counted lost"
     );
     assert!(lost * 10 <= samples + lost, "most poses answered: {v}");
+    // An agent hosting several robots answers in its batch, which leaves first.
+    assert!(
+        int("answered_by_batch") * 10 >= samples * 9,
+        "most commands arrive first in the agent's batch: {v}"
+    );
+    assert!(int("pose_batch_bytes") > 0, "{v}");
     for k in [
         "p50_ms",
         "p99_ms",
