@@ -413,9 +413,11 @@ pub async fn run(
     // The per-robot pose keys, heard until the localizer is heard putting whole
     // instants on `<ns>/vlm/poses`, and again once it has been silent there for
     // BATCH_SILENCE (a localizer of SPEC §4's keys only).
+    let known_robots: std::sync::Arc<std::collections::HashSet<u32>> =
+        std::sync::Arc::new(scenario.robots.iter().map(|r| r.id).collect());
     let subscribe_pose_keys = || {
         let (tx, drops, k, bus) = (tx.clone(), bus.drops.clone(), keys.clone(), &bus);
-        let known: std::collections::HashSet<u32> = scenario.robots.iter().map(|r| r.id).collect();
+        let known = known_robots.clone();
         async move {
             bus.subscribe::<RobotPose, _>(&k.robot_pose_all(), move |key, m| {
                 if k.id_at(key, 2) != Some(m.id) {
@@ -456,8 +458,7 @@ pub async fn run(
         // The whole instant in one message: the hosted robots are answered from it
         // before the same poses arrive on their own keys (which then change nothing,
         // as the step has answered that instant already).
-        let (tx, drops) = (tx.clone(), bus.drops.clone());
-        let robots: std::collections::HashSet<u32> = scenario.robots.iter().map(|r| r.id).collect();
+        let (tx, drops, robots) = (tx.clone(), bus.drops.clone(), known_robots.clone());
         let obstacles: std::collections::HashSet<u32> = world.obstacles.keys().copied().collect();
         subs.push(
             bus.subscribe::<PoseBatch, _>(&keys.pose_batch(), move |key, mut m| {

@@ -65,8 +65,8 @@ pub struct LatencyLine {
     /// The size of one tick's `<ns>/vlm/poses` message (bytes; the largest, if the
     /// tick takes several).
     pub pose_batch_bytes: usize,
-    /// How long publishing one tick's references and poses took (ms, median): the
-    /// last pose of a tick leaves this long after the first.
+    /// How long publishing one tick's poses took, the batch and then each pose's
+    /// key (ms, median): the last pose of a tick leaves this long after the first.
     pub publish_tick_ms_p50: f64,
     /// p99 over (2 × the classic ping-pong's p99 + one control step): ≤ 1 meets
     /// the target.
@@ -401,6 +401,23 @@ fn rss_mib(pid: u32) -> f64 {
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
+/// The poses of [`row_scenario`]'s robots at `stamp`, where the bench puts them.
+fn row_poses(n: usize, stamp: f64) -> Vec<RobotPose> {
+    (1..=n as u32)
+        .map(|id| RobotPose {
+            schema: SCHEMA,
+            stamp,
+            id,
+            x: 0.0,
+            y: 2.0 * id as f64,
+            theta: 0.0,
+            vx: 0.1,
+            vy: 0.0,
+            quality: 1.0,
+        })
+        .collect()
+}
+
 /// A scenario of `n` lone robots in a row, 2 m apart, walking +x.
 fn row_scenario(n: usize) -> String {
     let mut s = String::from("name = \"latency\"\nduration = 1000.0\n");
@@ -543,19 +560,7 @@ pub async fn bench_latency(
             );
             async move {
                 let stamp = wall_now();
-                let poses: Vec<RobotPose> = (1..=publishers.len() as u32)
-                    .map(|id| RobotPose {
-                        schema: SCHEMA,
-                        stamp,
-                        id,
-                        x: 0.0,
-                        y: 2.0 * id as f64,
-                        theta: 0.0,
-                        vx: 0.1,
-                        vy: 0.0,
-                        quality: 1.0,
-                    })
-                    .collect();
+                let poses = row_poses(publishers.len(), stamp);
                 for batch in PoseBatch::split(stamp, &poses, &[]) {
                     if !warm {
                         if let Ok(mut g) = sent.lock() {
@@ -613,33 +618,13 @@ pub async fn bench_latency(
         latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
         by_batch.store(0, std::sync::atomic::Ordering::Relaxed);
-        let sample = RobotPose {
-            schema: SCHEMA,
-            stamp: wall_now(),
-            id: 1,
-            x: 0.0,
-            y: 2.0,
-            theta: 0.0,
-            vx: 0.1,
-            vy: 0.0,
-            quality: 1.0,
-        };
-        let pose_batch_bytes = PoseBatch::split(
-            sample.stamp,
-            &(1..=n as u32)
-                .map(|id| RobotPose {
-                    id,
-                    y: 2.0 * id as f64,
-                    ..sample.clone()
-                })
-                .collect::<Vec<_>>(),
-            &[],
-        )
-        .iter()
-        .map(|b| encode(b).len())
-        .max()
-        .unwrap_or(0);
-        let mut raw = RawPing::open(encode(&sample).len(), extra).await?;
+        let poses = row_poses(n, wall_now());
+        let pose_batch_bytes = PoseBatch::split(poses[0].stamp, &poses, &[])
+            .iter()
+            .map(|b| encode(b).len())
+            .max()
+            .unwrap_or(0);
+        let mut raw = RawPing::open(encode(&poses[0]).len(), extra).await?;
         // The run and its baselines take turns, one segment of each at a time,
         // so that a change in the machine's load falls on all of them alike. The
         // agent sits idle (its pose timeout is longer than a turn) while the
