@@ -69,6 +69,30 @@ pub fn encode<M: Message>(m: &M) -> Vec<u8> {
     serde_json::to_vec(m).unwrap_or_default()
 }
 
+/// A payload's own top-level `schema`, where it has one: another version than
+/// [`SCHEMA`] is [`WireError::WrongSchema`], a schema that is not a number is
+/// malformed.
+fn schema_of(bytes: &[u8], kind: &'static str) -> Result<(), WireError> {
+    #[derive(serde::Deserialize)]
+    struct Version {
+        schema: Option<serde_json::Value>,
+    }
+    let Ok(Version { schema: Some(v) }) = serde_json::from_slice::<Version>(bytes) else {
+        return Ok(());
+    };
+    match v.as_u64() {
+        Some(s) if s == u64::from(SCHEMA) => Ok(()),
+        Some(s) => Err(WireError::WrongSchema {
+            found: s.min(u64::from(u32::MAX)) as u32,
+            expected: SCHEMA,
+        }),
+        None => Err(WireError::Malformed {
+            kind,
+            message: format!("schema is {v}, not a number"),
+        }),
+    }
+}
+
 /// Decodes and checks a message: size, JSON shape, schema version, finite numbers.
 pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, WireError> {
     if bytes.len() > MAX_JSON_BYTES {
@@ -77,32 +101,26 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, WireError> {
             max: MAX_JSON_BYTES,
         });
     }
-    // Read the version first so another version is named as such, not as a shape error.
-    #[derive(serde::Deserialize)]
-    struct Version {
-        schema: Option<serde_json::Value>,
-    }
-    if let Ok(Version { schema: Some(v) }) = serde_json::from_slice::<Version>(bytes) {
-        match v.as_u64() {
-            Some(s) if s == u64::from(SCHEMA) => {}
-            Some(s) => {
-                return Err(WireError::WrongSchema {
-                    found: s.min(u64::from(u32::MAX)) as u32,
-                    expected: SCHEMA,
-                })
-            }
-            None => {
-                return Err(WireError::Malformed {
-                    kind: M::KIND,
-                    message: format!("schema is {v}, not a number"),
-                })
-            }
+    // One parse when the message is well formed (the common case: a batch of a
+    // hundred poses costs its parse once, not twice); only a payload that does not
+    // parse is read again for its version, so that another version is named as
+    // such, not as a shape error.
+    let m: M = match serde_json::from_slice(bytes) {
+        Ok(m) => m,
+        Err(e) => {
+            schema_of(bytes, M::KIND)?;
+            return Err(WireError::Malformed {
+                kind: M::KIND,
+                message: e.to_string(),
+            });
         }
+    };
+    if m.schema() != SCHEMA {
+        return Err(WireError::WrongSchema {
+            found: m.schema(),
+            expected: SCHEMA,
+        });
     }
-    let m: M = serde_json::from_slice(bytes).map_err(|e| WireError::Malformed {
-        kind: M::KIND,
-        message: e.to_string(),
-    })?;
     m.check()?;
     Ok(m)
 }
@@ -184,6 +202,43 @@ mod tests {
         assert_eq!(decode::<RobotPose>(&big).unwrap_err().cause(), "too-large");
         assert_eq!(
             decode::<RobotPose>(br#"{"schema": "1"}"#)
+                .unwrap_err()
+                .cause(),
+            "malformed"
+        );
+    }
+
+    #[test]
+    fn another_version_is_named_as_such_whatever_its_shape() {
+        // Parses as this version's shape: the one parse finds the version.
+        let mut v = serde_json::to_value(pose()).expect("json");
+        v["schema"] = 7.into();
+        let e = decode::<RobotPose>(v.to_string().as_bytes()).unwrap_err();
+        assert_eq!(
+            e,
+            WireError::WrongSchema {
+                found: 7,
+                expected: SCHEMA
+            }
+        );
+        // A shape of its own (a field renamed, a version too large for u32): read
+        // again for its version only.
+        for (payload, found) in [
+            (r#"{"schema": 2, "stamp": 1.0, "where": [1, 2]}"#, 2),
+            (r#"{"schema": 99999999999, "stamp": 1.0}"#, u32::MAX),
+        ] {
+            assert_eq!(
+                decode::<RobotPose>(payload.as_bytes()).unwrap_err(),
+                WireError::WrongSchema {
+                    found,
+                    expected: SCHEMA
+                },
+                "{payload}"
+            );
+        }
+        // This version with a bad shape stays malformed.
+        assert_eq!(
+            decode::<RobotPose>(br#"{"schema": 1, "where": [1, 2]}"#)
                 .unwrap_err()
                 .cause(),
             "malformed"
