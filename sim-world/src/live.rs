@@ -481,7 +481,7 @@ impl InstantPublishers {
         }
         Ok(InstantPublishers {
             clock: bus.publisher(&keys.sim_clock()).await?,
-            poses: bus.publisher(&keys.pose_batch()).await?,
+            poses: bus.express_publisher(&keys.pose_batch()).await?,
             robots,
             obstacles,
         })

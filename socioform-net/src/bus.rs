@@ -73,10 +73,31 @@ impl Bus {
     /// A publisher declared once for a key that is published often: cheaper per
     /// message than [`Bus::put`], which resolves the key each time.
     pub async fn publisher(&self, key: &str) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+        self.declare_publisher(key, false).await
+    }
+
+    /// A publisher whose messages leave at once, for the messages a robot or an
+    /// agent waits for (a tick's pose batch, the commands that answer it). Zenoh
+    /// otherwise holds a message in its batch while the same session goes on
+    /// putting (the per-robot keys that follow a batch), for up to its batching
+    /// time limit (1 ms), so the message waited for left with the last of them.
+    pub async fn express_publisher(
+        &self,
+        key: &str,
+    ) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+        self.declare_publisher(key, true).await
+    }
+
+    async fn declare_publisher(
+        &self,
+        key: &str,
+        express: bool,
+    ) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
         self.session
             .declare_publisher(key.to_string())
             .encoding(Encoding::APPLICATION_JSON)
             .congestion_control(CongestionControl::Block)
+            .express(express)
             .await
             .map_err(|e| anyhow!("publisher {key}: {e}"))
     }

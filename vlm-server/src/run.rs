@@ -111,6 +111,8 @@ pub async fn run(
         std::fs::create_dir_all(d)?;
     }
 
+    // The frame's batch is what an agent waits for: it leaves at once (express).
+    let batch_pub = bus.express_publisher(&keys.pose_batch()).await?;
     let mut status = tokio::time::interval(opts.status_every);
     status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     status.tick().await;
@@ -173,7 +175,7 @@ pub async fn run(
         // The whole frame first (what an agent hosting many robots answers from),
         // then each pose on its own key.
         for batch in PoseBatch::split(h.stamp, &poses.robots, &poses.obstacles) {
-            bus.put(&keys.pose_batch(), &batch).await?;
+            bus.send(&batch_pub, &batch).await?;
         }
         for p in &poses.robots {
             bus.put(&keys.robot_pose(p.id), p).await?;
