@@ -247,7 +247,9 @@ impl Robot {
         let command = out
             .map_or(StepCommand::stand(p.step_period), |o| o.command)
             .saturated(p);
-        self.mode = mode.to_string();
+        if self.mode != mode {
+            self.mode = mode.to_string();
+        }
         self.last_answered = stamp;
         let zero = Vec2::zeros();
         let state = RobotState {
@@ -289,6 +291,14 @@ pub const FUTURE_TOLERANCE: f64 = 1.0;
 /// first (their commands go out before it).
 pub const STATE_DEFER: std::time::Duration = std::time::Duration::from_millis(5);
 
+/// How long after its command batch an agent hosting several robots puts the
+/// same commands on the per-robot keys, and the robots' states: these copies, for
+/// tools, recordings and neighbours, wait until the batch has crossed to whoever
+/// waits for it, so that a hundred of them do not take the cores its way back
+/// needs (measured at 100 robots on 2 cores: 0.35–0.45 ms of its latency when they
+/// followed it at once).
+pub const COPY_DEFER: std::time::Duration = std::time::Duration::from_millis(2);
+
 /// How long (wall time) `<ns>/vlm/poses` may stay silent before the agent hears
 /// the per-robot pose keys again; while batches come, it does not, so that a
 /// hundred robots' poses reach it once per instant, not twice.
@@ -315,11 +325,15 @@ enum Event {
 
 /// What the log said last of a robot's mode: a change is logged once, not every cycle.
 fn log_mode(logged: &mut HashMap<u32, (String, Vec<u32>)>, d: &Decision) {
-    let now = (d.state.mode.clone(), d.state.neighbours_heard.clone());
-    let before = logged.insert(d.state.id, now.clone());
-    if before.as_ref() == Some(&now) {
+    // Unchanged (every cycle but a change): compared in place, nothing copied.
+    if logged
+        .get(&d.state.id)
+        .is_some_and(|(m, h)| *m == d.state.mode && *h == d.state.neighbours_heard)
+    {
         return;
     }
+    let now = (d.state.mode.clone(), d.state.neighbours_heard.clone());
+    let before = logged.insert(d.state.id, now.clone());
     let (mode, heard) = before.unwrap_or_else(|| ("none".into(), Vec::new()));
     match now.0.as_str() {
         "blind" | "holding" | "degraded" => tracing::warn!(
@@ -552,14 +566,23 @@ pub async fn run(
     let mut obstacle_stamps: HashMap<u32, f64> = HashMap::new();
     let mut publishers = HashMap::new();
     for &id in &opts.ids {
-        let cmd = bus.publisher(&keys.robot_cmd(id)).await?;
+        // A robot's own command key is what it waits for when the agent hosts it
+        // alone; with several robots the batch below is, and the per-robot keys
+        // after it go out batched.
+        let cmd = if opts.ids.len() == 1 {
+            bus.express_publisher(&keys.robot_cmd(id)).await?
+        } else {
+            bus.publisher(&keys.robot_cmd(id)).await?
+        };
         let state = bus.publisher(&keys.robot_state(id)).await?;
         publishers.insert(id, (cmd, state));
     }
     // An agent hosting several robots also puts each decision's commands in one
     // message (`<ns>/agent/<lowest id>/cmds`), before the per-robot keys.
     let cmd_batch = match opts.ids.iter().min() {
-        Some(&host) if opts.ids.len() > 1 => Some(bus.publisher(&keys.cmd_batch(host)).await?),
+        Some(&host) if opts.ids.len() > 1 => {
+            Some(bus.express_publisher(&keys.cmd_batch(host)).await?)
+        }
         _ => None,
     };
     tracing::info!(robots = ?opts.ids, "agent running");
@@ -567,6 +590,10 @@ pub async fn run(
     // States decided but not yet published (the newest per robot), and since when.
     let mut pending_states: std::collections::BTreeMap<u32, RobotState> = Default::default();
     let mut states_waiting_since = std::time::Instant::now();
+    // An agent that puts command batches: the per-robot copies of the commands
+    // already batched, waiting with the states for `copies_due` (COPY_DEFER).
+    let mut pending_cmds: Vec<StepCmd> = Vec::new();
+    let mut copies_due: Option<tokio::time::Instant> = None;
     let min_gap = 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999;
     let mut watchdog = tokio::time::interval(std::time::Duration::from_millis(100));
     watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -579,6 +606,11 @@ pub async fn run(
             biased;
             _ = &mut shutdown => break,
             e = rx.recv() => match e { Some(e) => e, None => break },
+            _ = tokio::time::sleep_until(copies_due.unwrap_or_else(tokio::time::Instant::now)), if copies_due.is_some() => {
+                copies_due = None;
+                put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
+                continue;
+            }
             _ = watchdog.tick() => {
                 if pose_keys.is_none()
                     && batch_heard_at.is_none_or(|t| t.elapsed() >= BATCH_SILENCE)
@@ -592,12 +624,15 @@ pub async fn run(
                 for r in robots.values_mut() {
                     let stale = world.poses.get(&r.id).is_none_or(|q| now - q.stamp > opts.timeouts.own_pose);
                     if stale && r.reference.is_some() && world.poses.contains_key(&r.id) {
+                        // What waits goes first, so that nothing on a per-robot
+                        // key is put after a newer message of the same robot.
+                        copies_due = None;
+                        put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
                         let own = world.poses[&r.id].clone();
                         let d = r.decide(&params, &world, &own, now, &opts.timeouts, bus.drops.total());
                         log_mode(&mut logged, &d);
                         if let Some((cmd, state)) = publishers.get(&r.id) {
                             bus.send(cmd, &d.cmd).await?;
-                            pending_states.remove(&r.id);
                             bus.send(state, &d.state).await?;
                         }
                     }
@@ -780,7 +815,11 @@ pub async fn run(
         // The commands first: they are what the robots wait for. The states follow
         // once no input is waiting (or after STATE_DEFER at most), so a burst of
         // poses is answered with every command before the states of any of them.
+        // With a command batch, the per-robot copies and the states wait
+        // COPY_DEFER (and STATE_DEFER at most) after it.
         let decided_at = batch_started.elapsed();
+        let decided = decisions.len();
+        let batch_sent_at;
         if let Some(batch_pub) = &cmd_batch {
             for chunk in decisions.chunks(MAX_BATCH) {
                 let m = CmdBatch {
@@ -790,30 +829,39 @@ pub async fn run(
                 };
                 bus.send(batch_pub, &m).await?;
             }
-        }
-        let batch_sent_at = batch_started.elapsed();
-        for d in &decisions {
-            if let Some((cmd, _)) = publishers.get(&d.cmd.id) {
-                bus.send(cmd, &d.cmd).await?;
+            batch_sent_at = batch_started.elapsed();
+            if decided > 0 {
+                let now = tokio::time::Instant::now();
+                if pending_cmds.is_empty() && pending_states.is_empty() {
+                    states_waiting_since = std::time::Instant::now();
+                }
+                let oldest = now - states_waiting_since.elapsed();
+                copies_due = Some((now + COPY_DEFER).min(oldest + STATE_DEFER));
+            }
+            for d in decisions {
+                pending_cmds.push(d.cmd);
+                pending_states.insert(d.state.id, d.state);
+            }
+        } else {
+            batch_sent_at = batch_started.elapsed();
+            for d in &decisions {
+                if let Some((cmd, _)) = publishers.get(&d.cmd.id) {
+                    bus.send(cmd, &d.cmd).await?;
+                }
+            }
+            for d in decisions {
+                if pending_states.is_empty() {
+                    states_waiting_since = std::time::Instant::now();
+                }
+                pending_states.insert(d.state.id, d.state);
+            }
+            if !pending_states.is_empty()
+                && (rx.is_empty() || states_waiting_since.elapsed() >= STATE_DEFER)
+            {
+                put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
             }
         }
         let decided_in = batch_started.elapsed();
-        let decided = decisions.len();
-        for d in decisions {
-            if pending_states.is_empty() {
-                states_waiting_since = std::time::Instant::now();
-            }
-            pending_states.insert(d.state.id, d.state);
-        }
-        if !pending_states.is_empty()
-            && (rx.is_empty() || states_waiting_since.elapsed() >= STATE_DEFER)
-        {
-            for (id, m) in std::mem::take(&mut pending_states) {
-                if let Some((_, state)) = publishers.get(&id) {
-                    bus.send(state, &m).await?;
-                }
-            }
-        }
         if decided > 0 {
             tracing::debug!(
                 decisions = decided,
@@ -824,12 +872,49 @@ pub async fn run(
                 "batch"
             );
         }
+        // Inputs that keep coming must not hold the copies back past their time.
+        if copies_due.is_some_and(|t| t <= tokio::time::Instant::now()) {
+            copies_due = None;
+            put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
+        }
+    }
+    // What waits is put before the agent leaves (the copies of commands already
+    // batched, the last states), as far as the session still takes it.
+    if let Err(e) = put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await {
+        tracing::warn!("the last copies and states: {e:#}");
     }
     drop(subs);
     drop(state_subs);
     drop(expected);
     drop(tokens);
     tracing::info!(dropped = ?bus.drops.snapshot(), "agent stopping");
+    Ok(())
+}
+
+/// Puts what waits on the per-robot keys: the copies of commands already batched
+/// (in the order decided), then the newest state of each robot.
+async fn put_copies(
+    bus: &Bus,
+    publishers: &HashMap<
+        u32,
+        (
+            zenoh::pubsub::Publisher<'static>,
+            zenoh::pubsub::Publisher<'static>,
+        ),
+    >,
+    cmds: &mut Vec<StepCmd>,
+    states: &mut std::collections::BTreeMap<u32, RobotState>,
+) -> anyhow::Result<()> {
+    for m in cmds.drain(..) {
+        if let Some((cmd, _)) = publishers.get(&m.id) {
+            bus.send(cmd, &m).await?;
+        }
+    }
+    for (id, m) in std::mem::take(states) {
+        if let Some((_, state)) = publishers.get(&id) {
+            bus.send(state, &m).await?;
+        }
+    }
     Ok(())
 }
 
