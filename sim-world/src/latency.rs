@@ -3,11 +3,13 @@
 //! the lab's localizer does (the instant in one `<ns>/vlm/poses` message, then each
 //! pose on its own key) and a reference for each; one `agent --ids 1-N` process
 //! answers each pose with a command (its batch on `<ns>/agent/1/cmds`, then each on
-//! `<ns>/robot/<id>/cmd`); the latency is the time from publishing a pose until the
+//! `<ns>/robot/<id>/cmd` 2 ms later); the latency is the time from publishing a pose until the
 //! first command that answers it arrives here. The baselines, measured in the same
 //! run and in turns with it, are raw Zenoh round trips between this process and a
 //! `bench-pong` process over loopback TCP with a payload of one pose's size,
-//! echoed in the subscriber's callback as Zenoh's `z_pong` does: the classic
+//! echoed in the subscriber's callback as Zenoh's `z_pong` does, both ways express
+//! (sent at once, not held for batching) as Zenoh's ping-pong examples put, and as
+//! the lab puts the pose batch and the commands that answer it: the classic
 //! ping-pong (one message in flight, 2 ms apart), the ping-pong of one message per
 //! tick at the run's rate, and N messages put back to back every tick, each echoed
 //! as it arrives (the per-robot keys' pattern), each plus the control steps' own
@@ -87,6 +89,9 @@ pub struct LatencyLine {
     /// subscribes to them as sim-world does, so the agent's states travel as in
     /// the lab.
     pub states_heard: u64,
+    /// Of `samples`, those whose command also came on the robot's own key
+    /// (`<ns>/robot/<id>/cmd`), which the agent puts after its batch.
+    pub copied_to_own_key: usize,
     /// The Zenoh settings given with `--cfg`, on every session of the run and the
     /// baselines.
     pub zenoh_cfg: Vec<String>,
@@ -143,6 +148,7 @@ pub async fn pong(port: u16, extra: &[String]) -> anyhow::Result<()> {
     let pong_pub = b
         .declare_publisher("bench/pong")
         .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
         .await
         .map_err(|e| anyhow!("{e}"))?;
     let _pong = b
@@ -203,6 +209,7 @@ impl RawPing {
         let ping_pub = session
             .declare_publisher("bench/ping")
             .congestion_control(zenoh::qos::CongestionControl::Block)
+            .express(true)
             .await
             .map_err(|e| anyhow!("{e}"))?;
         let mut raw = RawPing {
@@ -462,8 +469,24 @@ pub async fn bench_latency(
         // A command answers its pose when it first arrives, in the agent's batch
         // or on its own key, as sim-world takes it.
         let by_batch: Arc<std::sync::atomic::AtomicUsize> = Arc::default();
+        // Per (robot, pose stamp): 1 once answered and recorded, 2 once its command
+        // came on the robot's own key; both (3) is an answer whose copy came too.
+        let seen: Arc<Mutex<HashMap<(u32, u64), u8>>> = Arc::default();
+        let mark = {
+            let seen = seen.clone();
+            move |m: &StepCmd, bit: u8| {
+                if let Ok(mut g) = seen.lock() {
+                    *g.entry((m.id, m.answers.to_bits())).or_insert(0) |= bit;
+                }
+            }
+        };
         let answered = {
-            let (sent, latencies, by_batch) = (sent.clone(), latencies.clone(), by_batch.clone());
+            let (sent, latencies, by_batch, mark) = (
+                sent.clone(),
+                latencies.clone(),
+                by_batch.clone(),
+                mark.clone(),
+            );
             move |at: Instant, m: &StepCmd, batch: bool| {
                 if let Some(t0) = sent
                     .lock()
@@ -473,6 +496,7 @@ pub async fn bench_latency(
                     if let Ok(mut l) = latencies.lock() {
                         l.push((at - t0).as_secs_f64() * 1e3);
                     }
+                    mark(m, 1);
                     if batch {
                         by_batch.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                     }
@@ -483,6 +507,7 @@ pub async fn bench_latency(
             let answered = answered.clone();
             bus.subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |_, m| {
                 answered(Instant::now(), &m, false);
+                mark(&m, 2);
             })
             .await?
         };
@@ -547,7 +572,7 @@ pub async fn bench_latency(
             publishers.push((r, p));
         }
         let publishers = Arc::new(publishers);
-        let batch_pub = Arc::new(bus.publisher(&keys.pose_batch()).await?);
+        let batch_pub = Arc::new(bus.express_publisher(&keys.pose_batch()).await?);
         // One tick as the lab's localizer puts it: the instant's poses in one
         // message, then each on its own key. A pose counts as sent when the first
         // message that carries it is put.
@@ -618,6 +643,7 @@ pub async fn bench_latency(
         latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
         by_batch.store(0, std::sync::atomic::Ordering::Relaxed);
+        seen.lock().map_err(|_| anyhow!("lock"))?.clear();
         let poses = row_poses(n, wall_now());
         let pose_batch_bytes = PoseBatch::split(poses[0].stamp, &poses, &[])
             .iter()
@@ -711,6 +737,12 @@ pub async fn bench_latency(
             // Each turn publishes one tick more than it records.
             agent_cpu_ms_per_tick: r(agent_cpu / (ticks + segments) as f64),
             states_heard: states.load(std::sync::atomic::Ordering::Relaxed),
+            copied_to_own_key: seen
+                .lock()
+                .map_err(|_| anyhow!("lock"))?
+                .values()
+                .filter(|&&b| b == 3)
+                .count(),
             zenoh_cfg: extra.to_vec(),
         });
         tracing::debug!(log = %dir.display(), "agent log kept");

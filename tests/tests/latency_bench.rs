@@ -65,6 +65,12 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
         int("states_heard") > 0,
         "the bench hears the agent's states as sim-world does: {v}"
     );
+    // The per-robot copies of the batched commands still come (COPY_DEFER later).
+    assert_eq!(
+        int("copied_to_own_key"),
+        samples,
+        "every answered pose's command also arrives on its robot's own key: {v}"
+    );
     assert!(num("p99_ms") >= num("p50_ms"));
     assert!(num("raw_rtt_p99_ms") >= num("raw_rtt_p50_ms"));
 }
