@@ -63,10 +63,25 @@ pub struct LiveOptions {
 struct Inbox {
     cmds: HashMap<u32, StepCmd>,
     modes: HashMap<u32, String>,
+    /// Per robot, the newest pose stamp answered by a command that came in a
+    /// command batch: the per-robot copy of that command, or of an older one,
+    /// which the agent puts after its batch, brings nothing new.
+    batched: HashMap<u32, f64>,
+}
+
+/// Where a command was heard: on its robot's own key or in an agent's batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CmdSource {
+    OwnKey,
+    Batch,
 }
 
 /// Takes the commands heard into the inbox: one of a known robot, answering an
-/// instant already published, and not older than the one held.
+/// instant already published, and not older than the one held. The copy on a
+/// robot's own key of a command already taken from a batch is let go without a
+/// drop: an agent hosting several robots puts its copies `COPY_DEFER` after the
+/// batch, so when it decides faster than that (a high time-scale) the copies of
+/// one decision arrive after the next decision's batch, and are no fault.
 struct CmdTaker {
     inbox: Arc<Mutex<Inbox>>,
     arrived: Arc<Notify>,
@@ -77,7 +92,11 @@ struct CmdTaker {
 }
 
 impl CmdTaker {
-    fn take(&self, kind: &str, key: &str, m: StepCmd) {
+    fn take(&self, source: CmdSource, key: &str, m: StepCmd) {
+        let kind = match source {
+            CmdSource::OwnKey => "step-cmd",
+            CmdSource::Batch => "cmd-batch",
+        };
         if !self.known.contains(&m.id) {
             self.drops.drop_one(kind, "unknown-id", key);
             return;
@@ -88,7 +107,14 @@ impl CmdTaker {
             return;
         }
         if let Ok(mut g) = self.inbox.lock() {
+            if source == CmdSource::OwnKey && g.batched.get(&m.id).is_some_and(|&b| m.answers <= b)
+            {
+                return;
+            }
             if g.cmds.get(&m.id).is_none_or(|old| m.answers >= old.answers) {
+                if source == CmdSource::Batch {
+                    g.batched.insert(m.id, m.answers);
+                }
                 g.cmds.insert(m.id, m);
             } else {
                 self.drops.drop_one(kind, "stale", key);
@@ -147,7 +173,7 @@ pub async fn run_live(
                 taker.drops.drop_one("step-cmd", "unknown-id", key);
                 return;
             }
-            taker.take("step-cmd", key, m);
+            taker.take(CmdSource::OwnKey, key, m);
         })
         .await?
     };
@@ -157,7 +183,7 @@ pub async fn run_live(
         let taker = taker.clone();
         bus.subscribe::<CmdBatch, _>(&keys.cmd_batch_all(), move |key, m| {
             for c in m.cmds {
-                taker.take("cmd-batch", key, c);
+                taker.take(CmdSource::Batch, key, c);
             }
         })
         .await?
@@ -591,4 +617,66 @@ async fn publish_instant(
         bus.send(truth_pub, &r.truth(t)).await?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(id: u32, answers: f64) -> StepCmd {
+        StepCmd {
+            schema: SCHEMA,
+            stamp: answers,
+            id,
+            step_x: 0.1,
+            step_y: 0.0,
+            step_theta: 0.0,
+            period: 0.1,
+            answers,
+        }
+    }
+
+    fn taker() -> CmdTaker {
+        CmdTaker {
+            inbox: Arc::default(),
+            arrived: Arc::default(),
+            drops: socioform_net::Drops::default(),
+            known: [1, 2].into_iter().collect(),
+            now_bits: Arc::new(std::sync::atomic::AtomicU64::new(10f64.to_bits())),
+        }
+    }
+
+    fn held(t: &CmdTaker, id: u32) -> Option<f64> {
+        t.inbox.lock().unwrap().cmds.get(&id).map(|c| c.answers)
+    }
+
+    #[test]
+    fn late_copies_of_batched_commands_are_no_drops_but_stale_commands_are() {
+        let t = taker();
+        // Two decisions' batches before the first decision's copy arrives.
+        t.take(CmdSource::Batch, "b", cmd(1, 1.0));
+        t.take(CmdSource::Batch, "b", cmd(1, 2.0));
+        t.take(CmdSource::OwnKey, "k", cmd(1, 1.0));
+        t.take(CmdSource::OwnKey, "k", cmd(1, 2.0));
+        assert_eq!(held(&t, 1), Some(2.0));
+        assert!(t.drops.snapshot().is_empty(), "{:?}", t.drops.snapshot());
+
+        // A robot whose commands come on its own key only: an older one is stale.
+        t.take(CmdSource::OwnKey, "k", cmd(2, 3.0));
+        t.take(CmdSource::OwnKey, "k", cmd(2, 2.5));
+        assert_eq!(held(&t, 2), Some(3.0));
+        // A newer command on the own key is taken even after batches.
+        t.take(CmdSource::OwnKey, "k", cmd(1, 4.0));
+        assert_eq!(held(&t, 1), Some(4.0));
+        // A batch's stale entry is a drop too, and answering the future is refused.
+        t.take(CmdSource::Batch, "b", cmd(1, 3.5));
+        t.take(CmdSource::Batch, "b", cmd(1, 11.0));
+        t.take(CmdSource::OwnKey, "k", cmd(3, 1.0));
+        assert_eq!(held(&t, 1), Some(4.0));
+        let d = t.drops.snapshot();
+        assert_eq!(d.get("step-cmd/stale"), Some(&1), "{d:?}");
+        assert_eq!(d.get("cmd-batch/stale"), Some(&1), "{d:?}");
+        assert_eq!(d.get("cmd-batch/future-stamp"), Some(&1), "{d:?}");
+        assert_eq!(d.get("step-cmd/unknown-id"), Some(&1), "{d:?}");
+    }
 }
