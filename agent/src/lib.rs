@@ -831,12 +831,12 @@ pub async fn run(
             }
             batch_sent_at = batch_started.elapsed();
             if decided > 0 {
-                let now = tokio::time::Instant::now();
+                let now = std::time::Instant::now();
                 if pending_cmds.is_empty() && pending_states.is_empty() {
-                    states_waiting_since = std::time::Instant::now();
+                    states_waiting_since = now;
                 }
-                let oldest = now - states_waiting_since.elapsed();
-                copies_due = Some((now + COPY_DEFER).min(oldest + STATE_DEFER));
+                let due = (now + COPY_DEFER).min(states_waiting_since + STATE_DEFER);
+                copies_due = Some(due.into());
             }
             for d in decisions {
                 pending_cmds.push(d.cmd);
