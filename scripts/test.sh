@@ -44,3 +44,15 @@ if cargo nextest --version >/dev/null 2>&1; then
 else
   cargo test --workspace --locked --no-fail-fast
 fi
+# The one test that needs root: it kills a lab's TCP connections with `ss -K`
+# to see the links come back (tests/tests/mesh.rs).
+if [ "$(id -u)" -eq 0 ] && command -v ss >/dev/null 2>&1; then
+  say "tests that need root (ss -K kills TCP connections)"
+  if cargo nextest --version >/dev/null 2>&1; then
+    cargo nextest run --locked -p socioform-tests --test mesh --run-ignored only
+  else
+    cargo test --locked -p socioform-tests --test mesh -- --ignored
+  fi
+else
+  say "SKIPPED the tests that need root: not root, or no ss (iproute2)"
+fi

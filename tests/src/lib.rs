@@ -197,6 +197,10 @@ pub struct LiveLab {
     pub namespace: String,
     pub sim: std::process::Child,
     pub others: Vec<(String, std::process::Child)>,
+    /// The port each process (by name, "sim-world", "agent-3") listens on, in the
+    /// order they started: a process started later connects to every one of them
+    /// (`lab::port::mesh_endpoints`, as `lab up` does).
+    listeners: std::sync::Mutex<Vec<(String, u16)>>,
 }
 
 impl LiveLab {
@@ -245,6 +249,7 @@ impl LiveLab {
             namespace,
             sim,
             others: Vec::new(),
+            listeners: std::sync::Mutex::new(vec![("sim-world".into(), port)]),
         };
         let vc = lab.spawn("virtual-center", &[]);
         lab.others.push(("virtual-center".into(), vc));
@@ -256,35 +261,55 @@ impl LiveLab {
     }
 
     fn spawn(&self, program: &str, extra: &[String]) -> std::process::Child {
-        let mut name = format!(
+        let logical = format!(
             "{program}{}",
             extra.last().map(|id| format!("-{id}")).unwrap_or_default()
         );
+        let mut name = logical.clone();
         while self.out.join(format!("{name}.log")).exists() {
             name.push_str("-again");
         }
+        // A restarted process listens on a new port; the others' links to it are
+        // its to make, as it connects to every one of theirs.
+        let zenoh = {
+            let mut listeners = self.listeners.lock().unwrap_or_else(|e| e.into_inner());
+            listeners.retain(|(n, _)| *n != logical);
+            let mut ports: Vec<u16> = listeners.iter().map(|(_, p)| *p).collect();
+            let own = free_port();
+            ports.push(own);
+            listeners.push((logical, own));
+            let mut args = lab::port::mesh_endpoints(&ports, ports.len() - 1);
+            args.extend(self.session_args());
+            args
+        };
         std::process::Command::new(binary(program))
             .arg("--scenario")
             .arg(&self.scenario)
             .args(extra)
-            .args(self.peer_args())
+            .args(zenoh)
             .stdout(log(&self.out, &name))
             .stderr(log(&self.out, &format!("{name}.err")))
             .spawn()
             .unwrap_or_else(|e| panic!("start {program}: {e}"))
     }
 
-    /// The Zenoh flags of a peer of this lab.
-    pub fn peer_args(&self) -> Vec<String> {
+    /// The Zenoh flags every process of this lab shares.
+    fn session_args(&self) -> Vec<String> {
         vec![
-            "--connect".into(),
-            format!("tcp/127.0.0.1:{}", self.port),
-            "--listen".into(),
-            "tcp/127.0.0.1:0".into(),
             "--no-multicast-scouting".into(),
             "--namespace".into(),
             self.namespace.clone(),
         ]
+    }
+
+    /// The endpoints of every process of this lab (the listeners of those started).
+    pub fn endpoints(&self) -> Vec<String> {
+        self.listeners
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .map(|(_, p)| format!("tcp/127.0.0.1:{p}"))
+            .collect()
     }
 
     /// Starts (or restarts) the agent of robot `id`.
@@ -302,15 +327,14 @@ impl LiveLab {
             .1
     }
 
-    /// A Zenoh session of this lab's, for listening in.
+    /// A Zenoh session of this lab's, for listening in: connected to every
+    /// process, so that a link lost on the way is made again.
     pub async fn session(&self) -> zenoh::Session {
+        let endpoints: Vec<String> = self.endpoints().iter().map(|e| format!("{e:?}")).collect();
         let c = zenoh_config(
             "peer",
             &[
-                (
-                    "connect/endpoints",
-                    format!("[\"tcp/127.0.0.1:{}\"]", self.port),
-                ),
+                ("connect/endpoints", format!("[{}]", endpoints.join(","))),
                 ("listen/endpoints", "[\"tcp/127.0.0.1:0\"]".into()),
             ],
         );

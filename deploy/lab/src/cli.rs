@@ -12,8 +12,9 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
     long_about = "socioform's launcher: the whole lab on one machine, one process per robot.\n\n\
         `lab up` starts sim-world, virtual-center, vlm-server (unless --localization truth) and \
         one agent per robot as child processes. They are Zenoh peers on loopback: sim-world \
-        listens on tcp/127.0.0.1:PORT, the others connect to it; multicast scouting is off and no \
-        Zenoh router is needed. Their output is shown prefixed with their names and kept in \
+        listens on tcp/127.0.0.1:PORT; every other process listens on a port of its own and \
+        connects to sim-world and to every process started before it, so that Zenoh remakes any \
+        link that is lost; multicast scouting is off and no Zenoh router is needed. Their output is shown prefixed with their names and kept in \
         OUT/lab.log. The run ends when sim-world ends the scenario; then the others are stopped \
         and the report is summarised."
 )]
@@ -91,7 +92,7 @@ pub struct UpArgs {
     pub namespace: String,
 
     /// TCP port on 127.0.0.1 that sim-world listens on and the others connect to
-    /// [default: a free port]
+    /// (each of them listens on a free port of its own) [default: a free port]
     #[arg(long, value_name = "P", value_parser = clap::value_parser!(u16).range(1..))]
     pub port: Option<u16>,
 

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use crate::cli::{Localization, UpArgs};
 use crate::supervisor::ProcSpec;
+use lab::port::mesh_endpoints;
 
 pub const SIM_WORLD: &str = "sim-world";
 pub const VIRTUAL_CENTER: &str = "virtual-center";
@@ -67,10 +68,16 @@ fn num(x: f64) -> String {
     x.to_string()
 }
 
-/// The processes of a run, sim-world first (it is the main one: the run ends with it).
-pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> Vec<ProcSpec> {
+/// How many processes a run of `robots` robots starts (the ports it needs).
+pub fn process_count(localization: Localization, robots: usize) -> usize {
+    2 + usize::from(localization == Localization::Vision) + robots
+}
+
+/// The processes of a run, sim-world first (it is the main one: the run ends
+/// with it), the `i`-th listening on `ports[i]` ([`mesh_endpoints`]; `ports`
+/// has [`process_count`] entries).
+pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16]) -> Vec<ProcSpec> {
     let scenario = up.scenario.as_os_str();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     // What every process's Zenoh session shares: no multicast scouting, the
     // lab's namespace, and the user's `--cfg` settings.
     let lab_session = |args: &mut Vec<OsString>| {
@@ -86,16 +93,14 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> 
             args.extend(["--cfg".into(), kv.into()]);
         }
     };
-    let zenoh_peer = |args: &mut Vec<OsString>| {
+    let mut started = 0;
+    let mut zenoh_peer = |args: &mut Vec<OsString>| {
         args.extend(
-            [
-                "--connect",
-                endpoint.as_str(),
-                "--listen",
-                "tcp/127.0.0.1:0",
-            ]
-            .map(OsString::from),
+            mesh_endpoints(ports, started)
+                .into_iter()
+                .map(OsString::from),
         );
+        started += 1;
         lab_session(args);
     };
 
@@ -108,13 +113,8 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], port: u16) -> 
     if let Some(a) = &up.foxglove {
         sim.extend(["--foxglove".into(), a.into()]);
     }
-    sim.extend([
-        "--localization".into(),
-        up.localization.as_str().into(),
-        "--listen".into(),
-        endpoint.clone().into(),
-    ]);
-    lab_session(&mut sim);
+    sim.extend(["--localization".into(), up.localization.as_str().into()]);
+    zenoh_peer(&mut sim);
     let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
 
     let mut vc: Vec<OsString> = vec!["--scenario".into(), scenario.into()];
@@ -175,7 +175,7 @@ mod tests {
             &up(&["--foxglove", "0.0.0.0:9000", "--localization", "truth"]),
             &bins(false),
             &[1],
-            7447,
+            &[7447, 7448, 7449],
         );
         assert!(
             args(&specs[0]).contains("--foxglove 0.0.0.0:9000"),
@@ -186,10 +186,15 @@ mod tests {
             &up(&["--foxglove", "--localization", "truth"]),
             &bins(false),
             &[1],
-            7447,
+            &[7447, 7448, 7449],
         );
         assert!(args(&specs[0]).contains("--foxglove 127.0.0.1:8765"));
-        let specs = processes(&up(&["--localization", "truth"]), &bins(false), &[1], 7447);
+        let specs = processes(
+            &up(&["--localization", "truth"]),
+            &bins(false),
+            &[1],
+            &[7447, 7448, 7449],
+        );
         assert!(!args(&specs[0]).contains("--foxglove"));
     }
 
@@ -207,7 +212,7 @@ mod tests {
             &up(&["--localization", "truth"]),
             &bins(false),
             &[1, 2, 7],
-            7447,
+            &[7447, 7450, 7451, 7452, 7453],
         );
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
@@ -228,13 +233,14 @@ mod tests {
         );
         assert_eq!(
             args(&specs[1]),
-            "--scenario s.toml --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:0 \
+            "--scenario s.toml --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:7450 \
              --no-multicast-scouting --namespace socioform"
         );
         assert_eq!(specs[4].program, PathBuf::from("/b/agent"));
         assert_eq!(
             args(&specs[4]),
-            "--scenario s.toml --id 7 --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:0 \
+            "--scenario s.toml --id 7 --connect tcp/127.0.0.1:7447 --connect tcp/127.0.0.1:7450 \
+             --connect tcp/127.0.0.1:7451 --connect tcp/127.0.0.1:7452 --listen tcp/127.0.0.1:7453 \
              --no-multicast-scouting --namespace socioform"
         );
     }
@@ -253,7 +259,7 @@ mod tests {
             "--cfg",
             "transport/link/tx/lease:2000",
         ]);
-        let specs = processes(&up, &bins(true), &[1], 9000);
+        let specs = processes(&up, &bins(true), &[1], &[9000, 9001, 9002, 9003]);
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,
@@ -268,13 +274,14 @@ mod tests {
         assert_eq!(
             args(&specs[2]),
             "--scenario s.toml --source zenoh --connect tcp/127.0.0.1:9000 \
-             --listen tcp/127.0.0.1:0 --no-multicast-scouting --namespace lab/a \
-             --cfg transport/link/tx/lease:2000"
+             --connect tcp/127.0.0.1:9001 --listen tcp/127.0.0.1:9002 --no-multicast-scouting \
+             --namespace lab/a --cfg transport/link/tx/lease:2000"
         );
         assert_eq!(
             args(&specs[3]),
             "--scenario s.toml --id 1 --connect tcp/127.0.0.1:9000 \
-             --listen tcp/127.0.0.1:0 --no-multicast-scouting --namespace lab/a \
+             --connect tcp/127.0.0.1:9001 --connect tcp/127.0.0.1:9002 \
+             --listen tcp/127.0.0.1:9003 --no-multicast-scouting --namespace lab/a \
              --cfg transport/link/tx/lease:2000"
         );
     }

@@ -1,5 +1,6 @@
-//! The TCP port `lab up` gives sim-world to listen on, picked so that no other
-//! socket is handed it first; socioform's tests pick their labs' ports with it.
+//! The TCP ports `lab up` gives its processes to listen on, picked so that no
+//! other socket is handed them first, and how the processes link up through
+//! them; socioform's tests pick and link their labs' ports the same way.
 
 use std::net::{Ipv4Addr, TcpListener, UdpSocket};
 
@@ -54,6 +55,25 @@ pub fn ports_outside_the_ephemeral_range() -> Option<(u16, u16)> {
     } else {
         None
     }
+}
+
+/// The Zenoh endpoints of the `i`-th process of a loopback lab whose processes
+/// listen on `ports` in the order they start (sim-world, on `ports[0]`, first):
+/// it listens on its own port and connects to the port of every process started
+/// before it. Every pair of processes is so linked by a connection that one of
+/// them was told to make, and Zenoh makes it again whenever it is lost. Links
+/// that peers find by gossip only are never made again once lost (a stall past
+/// the 1 s lease under load is enough), and peers do not forward for each other:
+/// two processes would stop hearing each other for the rest of the run.
+pub fn mesh_endpoints(ports: &[u16], i: usize) -> Vec<String> {
+    let mut args = Vec::with_capacity(2 * i + 2);
+    for p in &ports[..i.min(ports.len())] {
+        args.extend(["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]);
+    }
+    if let Some(p) = ports.get(i) {
+        args.extend(["--listen".to_string(), format!("tcp/127.0.0.1:{p}")]);
+    }
+    args
 }
 
 #[cfg(test)]

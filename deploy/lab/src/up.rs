@@ -60,19 +60,31 @@ pub fn up(args: UpArgs) -> ExitCode {
             return ExitCode::from(EXIT_FAILURE);
         }
     };
-    // The claim on a port lab chose is held until lab exits (lab::port::free_port).
-    let (port, _claim) = match args
-        .port
-        .map_or_else(lab::port::free_port, |p| Ok((p, None)))
-    {
-        Ok(p) => p,
-        Err(e) => {
-            say(&format!(
-                "error: cannot find a free TCP port on 127.0.0.1: {e}"
-            ));
-            return ExitCode::from(EXIT_FAILURE);
+    // sim-world's port (`--port`, or one lab chooses), then one for each other
+    // process to listen on (lab::port::mesh_endpoints). The claims on the ports lab
+    // chose are held until lab exits (lab::port::free_port).
+    let count = plan::process_count(args.localization, ids.len());
+    let mut ports = Vec::with_capacity(count);
+    let mut _claims = Vec::with_capacity(count);
+    for i in 0..count {
+        let picked = match args.port {
+            Some(p) if i == 0 => Ok((p, None)),
+            _ => lab::port::free_port(),
+        };
+        match picked {
+            Ok((p, claim)) => {
+                ports.push(p);
+                _claims.push(claim);
+            }
+            Err(e) => {
+                say(&format!(
+                    "error: cannot find a free TCP port on 127.0.0.1: {e}"
+                ));
+                return ExitCode::from(EXIT_FAILURE);
+            }
         }
-    };
+    }
+    let port = ports[0];
     if let Err(e) = std::fs::create_dir_all(&args.out) {
         say(&format!(
             "error: cannot create the output directory {}: {e}",
@@ -90,7 +102,7 @@ pub fn up(args: UpArgs) -> ExitCode {
     };
 
     let colour = std::io::stdout().is_terminal();
-    let mut specs = plan::processes(&args, &bins, &ids, port);
+    let mut specs = plan::processes(&args, &bins, &ids, &ports);
     if !colour {
         // Their output ends up in a pipe or a file: no escape codes (tracing honours NO_COLOR).
         for s in &mut specs {
@@ -110,12 +122,18 @@ pub fn up(args: UpArgs) -> ExitCode {
 
     let mut sink = Sink::new(Some(log));
     sink.lab(&format!(
-        "{}: {} robots; starting {} processes from {}; Zenoh on tcp/127.0.0.1:{port}, namespace {}; \
-         localization {}; time scale {}; output in {}",
+        "{}: {} robots; starting {} processes from {}; Zenoh on tcp/127.0.0.1:{port} \
+         (sim-world; the others in order on {}), namespace {}; localization {}; time scale {}; \
+         output in {}",
         scenario.name,
         ids.len(),
         specs.len(),
         bin_dir.display(),
+        ports[1..]
+            .iter()
+            .map(u16::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
         args.namespace,
         args.localization.as_str(),
         args.time_scale,

@@ -220,7 +220,8 @@ async fn a_run_starts_everyone_prefixes_their_output_and_prints_the_report() {
     let end = run_to_end(run.command("finish", &["--time-scale", "4"])).await;
     assert_eq!(end.code, Some(0), "stderr:\n{}", end.stderr);
 
-    // Flags: sim-world listens, the others connect to the same port.
+    // Flags: sim-world listens; each other process listens on a port of its own and
+    // connects to sim-world's and to that of every process started before it.
     let sim = run.args_of("sim-world");
     assert_eq!(sim[0], "run");
     assert!(sim.contains(&"--live".to_string()), "{sim:?}");
@@ -230,10 +231,22 @@ async fn a_run_starts_everyone_prefixes_their_output_and_prints_the_report() {
     assert!(sim.contains(&"--no-multicast-scouting".to_string()));
     let listen = flag(&sim, "--listen").to_string();
     assert!(listen.starts_with("tcp/127.0.0.1:"), "{listen}");
+    let mut before = vec![listen.clone()];
     for name in ["virtual-center", "agent-1", "agent-2", "agent-3", "agent-4"] {
         let a = run.args_of(name);
-        assert_eq!(flag(&a, "--connect"), listen, "{name}");
-        assert_eq!(flag(&a, "--listen"), "tcp/127.0.0.1:0", "{name}");
+        let connects: Vec<&String> = a
+            .iter()
+            .zip(a.iter().skip(1))
+            .filter(|(f, _)| *f == "--connect")
+            .map(|(_, v)| v)
+            .collect();
+        assert_eq!(connects, before.iter().collect::<Vec<_>>(), "{name}");
+        let own = flag(&a, "--listen").to_string();
+        assert!(
+            own.starts_with("tcp/127.0.0.1:") && !before.contains(&own) && !own.ends_with(":0"),
+            "{name} listens on {own}, after {before:?}"
+        );
+        before.push(own);
     }
     assert_eq!(flag(&run.args_of("agent-3"), "--id"), "3");
 
