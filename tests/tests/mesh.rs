@@ -117,9 +117,9 @@ fn kill_connections(port: u16) -> usize {
 }
 
 /// Links lost between processes of a lab come back: for each process but
-/// sim-world in turn, every TCP connection on its listener is killed, and within
-/// 10 s every process hears every other again (a message put by each reaches
-/// each). Three rounds.
+/// sim-world and the last in turn, every TCP connection on its listener is
+/// killed, and within 10 s every process hears every other again (a message put
+/// by each reaches each). Three rounds.
 #[tokio::test(flavor = "multi_thread")]
 #[ignore = "kills TCP connections with `ss -K`, which needs root (CAP_NET_ADMIN) and a kernel \
             with INET_DIAG_DESTROY; scripts/test.sh runs it when it runs as root"]
@@ -187,7 +187,9 @@ async fn a_link_lost_between_two_processes_is_made_again() {
         .await
         .expect("everyone hears everyone before any link is lost");
     for round in 0..3 {
-        for (victim, &port) in ports.iter().enumerate().skip(1) {
+        // Every process but the last has connections on its listener: those of
+        // the processes started after it.
+        for (victim, &port) in ports.iter().enumerate().take(n - 1).skip(1) {
             let killed = kill_connections(port);
             assert!(killed > 0, "no connection of process {victim} was killed");
             match everyone_hears_everyone(Duration::from_secs(10)).await {
