@@ -187,13 +187,21 @@ pub fn zenoh_config(mode: &str, settings: &[(&str, String)]) -> zenoh::Config {
     c
 }
 
+/// The Zenoh flags every process of a `LiveLab` shares.
+fn lab_session_args(namespace: &str) -> [String; 3] {
+    [
+        "--no-multicast-scouting".into(),
+        "--namespace".into(),
+        namespace.into(),
+    ]
+}
+
 /// A live lab started process by process (as `lab up` does), for tests that need
 /// to reach into it: kill an agent, restart it, listen in. Everything is killed on
 /// drop.
 pub struct LiveLab {
     pub scenario: PathBuf,
     pub out: PathBuf,
-    pub port: u16,
     pub namespace: String,
     pub sim: std::process::Child,
     pub others: Vec<(String, std::process::Child)>,
@@ -231,13 +239,8 @@ impl LiveLab {
             .arg(&scenario)
             .arg("--out")
             .arg(&out)
-            .args([
-                "--listen",
-                &format!("tcp/127.0.0.1:{port}"),
-                "--no-multicast-scouting",
-                "--namespace",
-                &namespace,
-            ])
+            .args(lab::port::mesh_endpoints(&[port], 0))
+            .args(lab_session_args(&namespace))
             .stdout(log(&out, "sim-world"))
             .stderr(log(&out, "sim-world.err"))
             .spawn()
@@ -245,7 +248,6 @@ impl LiveLab {
         let mut lab = LiveLab {
             scenario,
             out,
-            port,
             namespace,
             sim,
             others: Vec::new(),
@@ -279,7 +281,7 @@ impl LiveLab {
             ports.push(own);
             listeners.push((logical, own));
             let mut args = lab::port::mesh_endpoints(&ports, ports.len() - 1);
-            args.extend(self.session_args());
+            args.extend(lab_session_args(&self.namespace));
             args
         };
         std::process::Command::new(binary(program))
@@ -291,15 +293,6 @@ impl LiveLab {
             .stderr(log(&self.out, &format!("{name}.err")))
             .spawn()
             .unwrap_or_else(|e| panic!("start {program}: {e}"))
-    }
-
-    /// The Zenoh flags every process of this lab shares.
-    fn session_args(&self) -> Vec<String> {
-        vec![
-            "--no-multicast-scouting".into(),
-            "--namespace".into(),
-            self.namespace.clone(),
-        ]
     }
 
     /// The endpoints of every process of this lab (the listeners of those started).

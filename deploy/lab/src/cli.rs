@@ -14,8 +14,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
         one agent per robot as child processes. They are Zenoh peers on loopback: sim-world \
         listens on tcp/127.0.0.1:PORT; every other process listens on a port of its own and \
         connects to sim-world and to every process started before it, so that Zenoh remakes any \
-        link that is lost; multicast scouting is off and no Zenoh router is needed. Their output is shown prefixed with their names and kept in \
-        OUT/lab.log. The run ends when sim-world ends the scenario; then the others are stopped \
+        link that is lost; multicast scouting is off and no Zenoh router is needed. Their output \
+        is shown prefixed with their names and kept in OUT/lab.log. The run ends when sim-world ends the scenario; then the others are stopped \
         and the report is summarised."
 )]
 pub struct Cli {

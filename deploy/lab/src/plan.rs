@@ -93,14 +93,9 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16])
             args.extend(["--cfg".into(), kv.into()]);
         }
     };
-    let mut started = 0;
-    let mut zenoh_peer = |args: &mut Vec<OsString>| {
-        args.extend(
-            mesh_endpoints(ports, started)
-                .into_iter()
-                .map(OsString::from),
-        );
-        started += 1;
+    // The `i`-th process started (its index in the specs).
+    let zenoh_peer = |args: &mut Vec<OsString>, i: usize| {
+        args.extend(mesh_endpoints(ports, i).into_iter().map(OsString::from));
         lab_session(args);
     };
 
@@ -114,11 +109,11 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16])
         sim.extend(["--foxglove".into(), a.into()]);
     }
     sim.extend(["--localization".into(), up.localization.as_str().into()]);
-    zenoh_peer(&mut sim);
+    zenoh_peer(&mut sim, 0);
     let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
 
     let mut vc: Vec<OsString> = vec!["--scenario".into(), scenario.into()];
-    zenoh_peer(&mut vc);
+    zenoh_peer(&mut vc, specs.len());
     specs.push(ProcSpec::new(VIRTUAL_CENTER, &bins.virtual_center, vc));
 
     if let Some(vlm_server) = &bins.vlm_server {
@@ -128,7 +123,7 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16])
             "--source".into(),
             "zenoh".into(),
         ];
-        zenoh_peer(&mut vlm);
+        zenoh_peer(&mut vlm, specs.len());
         specs.push(ProcSpec::new(VLM_SERVER, vlm_server, vlm));
     }
 
@@ -139,7 +134,7 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16])
             "--id".into(),
             id.to_string().into(),
         ];
-        zenoh_peer(&mut agent);
+        zenoh_peer(&mut agent, specs.len());
         specs.push(ProcSpec::new(&format!("agent-{id}"), &bins.agent, agent));
     }
     specs
