@@ -94,9 +94,10 @@ async fn every_process_of_a_loopback_lab_links_to_every_other() {
 }
 
 /// Kills every TCP connection on `port` (either end), as a switch that resets
-/// them or a lease that runs out would close them; how many it killed.
-fn kill_connections(port: u16) -> usize {
-    let mut killed = 0;
+/// them or a lease that runs out would close them; the connections killed, each
+/// as its (listener port, other port) pair.
+fn kill_connections(port: u16) -> HashSet<(u16, u16)> {
+    let mut killed = HashSet::new();
     for side in ["sport", "dport"] {
         let out = std::process::Command::new("ss")
             .args(["-K", "-t", "-n", side, "=", &format!(":{port}")])
@@ -107,19 +108,33 @@ fn kill_connections(port: u16) -> usize {
             "ss -K failed: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        // A header line, then one per socket killed.
-        killed += String::from_utf8_lossy(&out.stdout)
-            .lines()
-            .count()
-            .saturating_sub(1);
+        // A header line, then one per socket killed: state, two queues, the
+        // local address and the peer's. Both ends of a loopback connection are
+        // sockets here, so a connection may show up once or twice.
+        for line in String::from_utf8_lossy(&out.stdout).lines().skip(1) {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            let port_of = |a: &str| -> u16 {
+                a.rsplit(':')
+                    .next()
+                    .and_then(|p| p.parse().ok())
+                    .unwrap_or_else(|| panic!("no port in ss line {line:?}"))
+            };
+            assert!(f.len() >= 5, "unexpected ss line {line:?}");
+            let (local, peer) = (port_of(f[3]), port_of(f[4]));
+            killed.insert(if local == port {
+                (local, peer)
+            } else {
+                (peer, local)
+            });
+        }
     }
     killed
 }
 
-/// Links lost between processes of a lab come back: for each process but
-/// sim-world and the last in turn, every TCP connection on its listener is
-/// killed, and within 10 s every process hears every other again (a message put
-/// by each reaches each). Three rounds.
+/// Links lost between processes of a lab come back: for each process in turn,
+/// every TCP connection on its listener is killed, and within 10 s every
+/// process hears every other again (a message put by each reaches each). Each
+/// round kills every link once. Three rounds.
 #[tokio::test(flavor = "multi_thread")]
 #[ignore = "kills TCP connections with `ss -K`, which needs root (CAP_NET_ADMIN) and a kernel \
             with INET_DIAG_DESTROY; scripts/test.sh runs it when it runs as root"]
@@ -186,24 +201,36 @@ async fn a_link_lost_between_two_processes_is_made_again() {
     everyone_hears_everyone(Duration::from_secs(10))
         .await
         .expect("everyone hears everyone before any link is lost");
+    // Each link lies on one process's listener: that of the process that
+    // opened it (its configured connection, or one Zenoh's gossip opened).
+    let pairs = n * (n - 1) / 2;
     for round in 0..3 {
-        // Every process but the last has connections on its listener: those of
-        // the processes started after it.
-        for (victim, &port) in ports.iter().enumerate().take(n - 1).skip(1) {
-            let killed = kill_connections(port);
-            assert!(killed > 0, "no connection of process {victim} was killed");
+        let mut killed_in_round = 0;
+        for (victim, &port) in ports.iter().enumerate() {
+            let killed = kill_connections(port).len();
+            if killed == 0 {
+                println!("round {round}, process {victim}: no connection on its listener");
+                continue;
+            }
+            killed_in_round += killed;
             match everyone_hears_everyone(Duration::from_secs(10)).await {
                 Ok(after) => println!(
-                    "round {round}, process {victim}: {killed} connections killed; \
-                     everyone heard everyone again after {:.2} s",
+                    "round {round}, process {victim}: {killed} connections on its listener \
+                     killed; everyone heard everyone again after {:.2} s",
                     after.as_secs_f64()
                 ),
                 Err(unheard) => panic!(
-                    "round {round}: after killing {killed} connections of process {victim}, \
-                     these (from, to) pairs were still unheard 10 s later: {unheard:?}"
+                    "round {round}: after killing {killed} connections on the listener of \
+                     process {victim}, these (from, to) pairs were still unheard 10 s later: \
+                     {unheard:?}"
                 ),
             }
         }
+        // Every pair's link was on one of the listeners when its turn came.
+        assert!(
+            killed_in_round >= pairs,
+            "round {round} killed {killed_in_round} connections, fewer than the {pairs} links"
+        );
     }
     drop(subs);
     close(sessions).await;
