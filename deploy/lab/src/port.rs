@@ -57,22 +57,34 @@ pub fn ports_outside_the_ephemeral_range() -> Option<(u16, u16)> {
     }
 }
 
+/// Turns off Zenoh's gossip autoconnect in a process of the mesh: every link
+/// of the mesh is a configured one already. Left on, a process that hears of a
+/// newcomer by gossip connects to it while the newcomer connects to the
+/// process; when the gossip link wins, the newcomer's configured connection is
+/// refused (one link per pair) and Zenoh tries it again every 4 s for as long as
+/// the gossip link lasts: a TCP connection opened and refused every 4 s per such
+/// pair, for the whole run. Gossip itself stays on, so a tool that connects to
+/// one port still learns of every process (and its own autoconnect links it).
+pub const MESH_NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
+
 /// The Zenoh endpoints of the `i`-th process of a loopback lab whose processes
 /// listen on `ports` in the order they start (sim-world, on `ports[0]`, first):
 /// it listens on its own port and connects to the port of every process started
-/// before it. Every pair of processes is so linked by a connection that one of
-/// them was told to make, and Zenoh makes it again whenever it is lost. Links
-/// that peers find by gossip only are never made again once lost (a stall past
-/// the 1 s lease under load is enough), and peers do not forward for each other:
-/// two processes would stop hearing each other for the rest of the run.
+/// before it, with gossip autoconnect off ([`MESH_NO_AUTOCONNECT`]). Every pair
+/// of processes is so linked by the one connection that the later of them was
+/// told to make, and Zenoh makes it again whenever it is lost. Links that peers
+/// find by gossip only are never made again once lost (a stall past the 1 s
+/// lease under load is enough), and peers do not forward for each other: two
+/// processes would stop hearing each other for the rest of the run.
 pub fn mesh_endpoints(ports: &[u16], i: usize) -> Vec<String> {
-    let mut args = Vec::with_capacity(2 * i + 2);
+    let mut args = Vec::with_capacity(2 * i + 4);
     for p in &ports[..i.min(ports.len())] {
         args.extend(["--connect".to_string(), format!("tcp/127.0.0.1:{p}")]);
     }
     if let Some(p) = ports.get(i) {
         args.extend(["--listen".to_string(), format!("tcp/127.0.0.1:{p}")]);
     }
+    args.extend(["--cfg".to_string(), MESH_NO_AUTOCONNECT.to_string()]);
     args
 }
 

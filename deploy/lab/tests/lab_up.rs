@@ -246,6 +246,11 @@ async fn a_run_starts_everyone_prefixes_their_output_and_prints_the_report() {
             own.starts_with("tcp/127.0.0.1:") && !before.contains(&own) && !own.ends_with(":0"),
             "{name} listens on {own}, after {before:?}"
         );
+        assert!(
+            a.windows(2)
+                .any(|w| w[0] == "--cfg" && w[1] == lab::port::MESH_NO_AUTOCONNECT),
+            "{name} keeps gossip autoconnect on: {a:?}"
+        );
         before.push(own);
     }
     assert_eq!(flag(&run.args_of("agent-3"), "--id"), "3");
