@@ -92,6 +92,16 @@ struct CmdTaker {
 }
 
 impl CmdTaker {
+    /// A command on `<ns>/robot/<key_id>/cmd`: one whose id is not the key's is
+    /// an `id-mismatch` drop, as the agents count a pose on another robot's key.
+    fn take_own_key(&self, key_id: Option<u32>, key: &str, m: StepCmd) {
+        if key_id != Some(m.id) {
+            self.drops.drop_one("step-cmd", "id-mismatch", key);
+            return;
+        }
+        self.take(CmdSource::OwnKey, key, m);
+    }
+
     fn take(&self, source: CmdSource, key: &str, m: StepCmd) {
         let kind = match source {
             CmdSource::OwnKey => "step-cmd",
@@ -169,11 +179,7 @@ pub async fn run_live(
     let _cmd_sub = {
         let (taker, k) = (taker.clone(), keys.clone());
         bus.subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |key, m| {
-            if k.id_at(key, 1) != Some(m.id) {
-                taker.drops.drop_one("step-cmd", "unknown-id", key);
-                return;
-            }
-            taker.take(CmdSource::OwnKey, key, m);
+            taker.take_own_key(k.id_at(key, 1), key, m);
         })
         .await?
     };
@@ -678,5 +684,17 @@ mod tests {
         assert_eq!(d.get("cmd-batch/stale"), Some(&1), "{d:?}");
         assert_eq!(d.get("cmd-batch/future-stamp"), Some(&1), "{d:?}");
         assert_eq!(d.get("step-cmd/unknown-id"), Some(&1), "{d:?}");
+    }
+
+    #[test]
+    fn a_command_on_another_robots_key_is_an_id_mismatch_and_not_taken() {
+        let t = taker();
+        t.take_own_key(Some(2), "socioform/robot/2/cmd", cmd(1, 1.0));
+        t.take_own_key(None, "socioform/robot/x/cmd", cmd(1, 1.0));
+        assert_eq!(held(&t, 1), None);
+        let d = t.drops.snapshot();
+        assert_eq!(d.get("step-cmd/id-mismatch"), Some(&2), "{d:?}");
+        t.take_own_key(Some(1), "socioform/robot/1/cmd", cmd(1, 1.0));
+        assert_eq!(held(&t, 1), Some(1.0));
     }
 }
