@@ -111,6 +111,12 @@ pub struct UpArgs {
     #[arg(long, value_name = "KEY:VALUE", value_parser = zenoh_setting)]
     pub cfg: Vec<String>,
 
+    /// Robots hosted by each agent process, in the scenario's order (`agent --ids`).
+    /// 1 (the default) is one process per robot; a big scenario on a small machine
+    /// wants more, e.g. 100 for hall-100.toml on 2 cores (one process for all)
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub robots_per_agent: u32,
+
     /// A process other than sim-world that dies mid-run is reported but does not stop
     /// the run nor fail it (for fault experiments)
     #[arg(long)]

@@ -68,9 +68,30 @@ fn num(x: f64) -> String {
     x.to_string()
 }
 
-/// How many processes a run of `robots` robots starts (the ports it needs).
-pub fn process_count(localization: Localization, robots: usize) -> usize {
-    2 + usize::from(localization == Localization::Vision) + robots
+/// How many processes a run of `robots` robots starts (the ports it needs), with
+/// `per_agent` robots in each agent process.
+pub fn process_count(localization: Localization, robots: usize, per_agent: u32) -> usize {
+    2 + usize::from(localization == Localization::Vision)
+        + robots.div_ceil(per_agent.max(1) as usize)
+}
+
+/// Ids as `agent --ids` takes them, runs of consecutive ids as ranges: `1-4,7,9-10`.
+fn id_list(ids: &[u32]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < ids.len() {
+        let mut j = i;
+        while j + 1 < ids.len() && ids[j + 1] == ids[j].wrapping_add(1) {
+            j += 1;
+        }
+        parts.push(if j > i {
+            format!("{}-{}", ids[i], ids[j])
+        } else {
+            ids[i].to_string()
+        });
+        i = j + 1;
+    }
+    parts.join(",")
 }
 
 /// The processes of a run, sim-world first (it is the main one: the run ends
@@ -127,15 +148,23 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16])
         specs.push(ProcSpec::new(VLM_SERVER, vlm_server, vlm));
     }
 
-    for id in robot_ids {
-        let mut agent: Vec<OsString> = vec![
-            "--scenario".into(),
-            scenario.into(),
-            "--id".into(),
-            id.to_string().into(),
-        ];
+    // One process per robot (`agent-3`), or per `--robots-per-agent` robots
+    // (`agent-1-10`, hosting robots 1 to 10).
+    for hosted in robot_ids.chunks(up.robots_per_agent.max(1) as usize) {
+        let mut agent: Vec<OsString> = vec!["--scenario".into(), scenario.into()];
+        let name = match hosted {
+            [id] => {
+                agent.extend(["--id".into(), id.to_string().into()]);
+                format!("agent-{id}")
+            }
+            _ => {
+                let ids = id_list(hosted);
+                agent.extend(["--ids".into(), ids.clone().into()]);
+                format!("agent-{ids}")
+            }
+        };
         zenoh_peer(&mut agent, specs.len());
-        specs.push(ProcSpec::new(&format!("agent-{id}"), &bins.agent, agent));
+        specs.push(ProcSpec::new(&name, &bins.agent, agent));
     }
     specs
 }
@@ -162,6 +191,38 @@ mod tests {
             agent: "/b/agent".into(),
             vlm_server: vision.then(|| "/b/vlm-server".into()),
         }
+    }
+
+    #[test]
+    fn robots_per_agent_groups_the_robots_into_agent_processes_in_order() {
+        let up = up(&["--localization", "truth", "--robots-per-agent", "3"]);
+        let ids = [1, 2, 3, 5, 7, 8, 9];
+        assert_eq!(process_count(Localization::Truth, ids.len(), 3), 5);
+        let ports: Vec<u16> = (7447..7452).collect();
+        let specs = processes(&up, &bins(false), &ids, &ports);
+        let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "sim-world",
+                "virtual-center",
+                "agent-1-3",
+                "agent-5,7-8",
+                "agent-9"
+            ]
+        );
+        assert!(args(&specs[2]).starts_with("--scenario s.toml --ids 1-3 --connect"));
+        assert!(args(&specs[3]).starts_with("--scenario s.toml --ids 5,7-8 --connect"));
+        assert!(args(&specs[4]).starts_with("--scenario s.toml --id 9 --connect"));
+        // The last agent process listens on the last port and connects to the others.
+        assert!(
+            args(&specs[4]).contains("--connect tcp/127.0.0.1:7450 --listen tcp/127.0.0.1:7451"),
+            "{}",
+            args(&specs[4])
+        );
+        assert_eq!(process_count(Localization::Vision, 100, 100), 4);
+        assert_eq!(process_count(Localization::Truth, 4, 1), 6);
+        assert_eq!(id_list(&[4, 5, 6, 10, 12, 13]), "4-6,10,12-13");
     }
 
     #[test]

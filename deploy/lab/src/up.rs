@@ -63,7 +63,7 @@ pub fn up(args: UpArgs) -> ExitCode {
     // sim-world's port (`--port`, or one lab chooses), then one for each other
     // process to listen on (lab::port::mesh_endpoints). The claims on the ports lab
     // chose are held until lab exits (lab::port::free_port).
-    let count = plan::process_count(args.localization, ids.len());
+    let count = plan::process_count(args.localization, ids.len(), args.robots_per_agent);
     let mut ports = Vec::with_capacity(count);
     let mut _claims = Vec::with_capacity(count);
     for i in 0..count {
