@@ -227,11 +227,13 @@ async fn a_killed_agent_disappears_within_a_second_and_rejoins_when_restarted() 
 /// `lab up` runs the paper scenario as separate processes at time scale 4: it meets
 /// the paper acceptance, and its trajectories stay within 0.15 m of the in-process
 /// run's at every sample.
-#[test]
-fn lab_up_paper_meets_the_acceptance_and_follows_the_in_process_run() {
-    let out = scratch("lab-up");
+/// Runs `lab up` on the paper scenario at time scale 4 with `extra` flags; its
+/// output directory and report, once it has succeeded.
+fn lab_up_paper(tag: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+    let out = scratch(tag);
     let status = std::process::Command::new(binary("lab"))
         .args(["up", "--time-scale", "4"])
+        .args(extra)
         .arg("--scenario")
         .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
         .arg("--out")
@@ -252,6 +254,41 @@ fn lab_up_paper_meets_the_acceptance_and_follows_the_in_process_run() {
     let report: serde_json::Value = serde_json::from_str(&text).expect("json");
     assert_eq!(report["mode"], "live");
     assert_paper_acceptance(&report);
+    (out, report)
+}
+
+/// `lab up --robots-per-agent 2` hosts the four robots in two agent processes
+/// (`agent --ids 1-2` and `3-4`), and the run still meets the paper acceptance.
+#[test]
+fn lab_up_with_two_robots_per_agent_process_meets_the_paper_acceptance() {
+    let (out, _) = lab_up_paper(
+        "lab-up-grouped",
+        &["--robots-per-agent", "2", "--localization", "truth"],
+    );
+    // lab's own lines (on its standard error) are in lab.log, beside everyone's.
+    let log = std::fs::read_to_string(out.join("lab.log")).expect("lab.log");
+    assert!(
+        log.lines()
+            .any(|l| l.starts_with("lab ") && l.contains("starting 4 processes")),
+        "lab did not say it starts 4 processes: see {}",
+        out.join("lab.log").display()
+    );
+    for name in ["agent-1-2", "agent-3-4"] {
+        assert!(
+            log.lines().any(|l| l.starts_with(&format!("{name} "))),
+            "no output of {name} in {}",
+            out.join("lab.log").display()
+        );
+    }
+    assert!(
+        !log.lines().any(|l| l.starts_with("agent-1 ")),
+        "a process of its own for robot 1"
+    );
+}
+
+#[test]
+fn lab_up_paper_meets_the_acceptance_and_follows_the_in_process_run() {
+    let (out, _) = lab_up_paper("lab-up", &[]);
 
     let live = read_trajectories(&out.join("trajectories.csv"));
     let reference = run(scenario("paper-fig10"));
