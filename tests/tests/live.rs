@@ -224,12 +224,9 @@ async fn a_killed_agent_disappears_within_a_second_and_rejoins_when_restarted() 
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
 }
 
-/// `lab up` runs the paper scenario as separate processes at time scale 4: it meets
-/// the paper acceptance, and its trajectories stay within 0.15 m of the in-process
-/// run's at every sample.
 /// Runs `lab up` on the paper scenario at time scale 4 with `extra` flags; its
-/// output directory and report, once it has succeeded.
-fn lab_up_paper(tag: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+/// output directory, once the run has succeeded and met the paper acceptance.
+fn lab_up_paper(tag: &str, extra: &[&str]) -> std::path::PathBuf {
     let out = scratch(tag);
     let status = std::process::Command::new(binary("lab"))
         .args(["up", "--time-scale", "4"])
@@ -254,14 +251,14 @@ fn lab_up_paper(tag: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::V
     let report: serde_json::Value = serde_json::from_str(&text).expect("json");
     assert_eq!(report["mode"], "live");
     assert_paper_acceptance(&report);
-    (out, report)
+    out
 }
 
 /// `lab up --robots-per-agent 2` hosts the four robots in two agent processes
 /// (`agent --ids 1-2` and `3-4`), and the run still meets the paper acceptance.
 #[test]
 fn lab_up_with_two_robots_per_agent_process_meets_the_paper_acceptance() {
-    let (out, _) = lab_up_paper(
+    let out = lab_up_paper(
         "lab-up-grouped",
         &["--robots-per-agent", "2", "--localization", "truth"],
     );
@@ -286,9 +283,12 @@ fn lab_up_with_two_robots_per_agent_process_meets_the_paper_acceptance() {
     );
 }
 
+/// `lab up` runs the paper scenario as separate processes at time scale 4: it meets
+/// the paper acceptance, and its trajectories stay within 0.15 m of the in-process
+/// run's at every sample.
 #[test]
 fn lab_up_paper_meets_the_acceptance_and_follows_the_in_process_run() {
-    let (out, _) = lab_up_paper("lab-up", &[]);
+    let out = lab_up_paper("lab-up", &[]);
 
     let live = read_trajectories(&out.join("trajectories.csv"));
     let reference = run(scenario("paper-fig10"));

@@ -235,10 +235,9 @@ async fn a_run_starts_everyone_prefixes_their_output_and_prints_the_report() {
     for name in ["virtual-center", "agent-1", "agent-2", "agent-3", "agent-4"] {
         let a = run.args_of(name);
         let connects: Vec<&String> = a
-            .iter()
-            .zip(a.iter().skip(1))
-            .filter(|(f, _)| *f == "--connect")
-            .map(|(_, v)| v)
+            .windows(2)
+            .filter(|w| w[0] == "--connect")
+            .map(|w| &w[1])
             .collect();
         assert_eq!(connects, before.iter().collect::<Vec<_>>(), "{name}");
         let own = flag(&a, "--listen").to_string();
