@@ -8,7 +8,9 @@
 //! and its output into messages. [`Robot::decide`] is that translation, pure and
 //! tested without a network.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
 
 use socioform_core::consensus::NeighbourError;
 use socioform_core::control::{self, Inputs, OtherRobot};
@@ -351,6 +353,357 @@ fn log_mode(logged: &mut HashMap<u32, (String, Vec<u32>)>, d: &Decision) {
     }
 }
 
+type Publisher = zenoh::pubsub::Publisher<'static>;
+
+/// What the agent holds and decides on: its robots, what it knows of the lab, and
+/// what waits to be put on the per-robot keys. The pose batch's subscriber decides
+/// in Zenoh's receiving thread, at once, as Zenoh's `z_pong` answers; the agent's
+/// loop takes every other input. Both hold the lock while they decide and put.
+struct Core {
+    params: Params,
+    timeouts: Timeouts,
+    /// The least time between two steps of a robot (in the followed clock).
+    min_gap: f64,
+    clock: socioform_net::FollowedClock,
+    drops: socioform_net::Drops,
+    robots: HashMap<u32, Robot>,
+    world: World,
+    logged: HashMap<u32, (String, Vec<u32>)>,
+    adjacency_stamp: f64,
+    obstacle_stamps: HashMap<u32, f64>,
+    /// States decided but not yet published (the newest per robot), and since when.
+    pending_states: BTreeMap<u32, RobotState>,
+    states_waiting_since: Instant,
+    /// An agent that puts command batches: the per-robot copies of the commands
+    /// already batched, waiting with the states until `copies_due` (COPY_DEFER).
+    pending_cmds: Vec<StepCmd>,
+    copies_due: Option<Instant>,
+    /// When a pose batch was last heard (the loop stops hearing the per-robot
+    /// pose keys while batches come).
+    batch_heard_at: Option<Instant>,
+}
+
+/// The agent's publishers: each hosted robot's command and state keys, and the
+/// command batch of an agent hosting several robots.
+struct Out {
+    bus: Bus,
+    robots: HashMap<u32, (Publisher, Publisher)>,
+    cmd_batch: Option<Publisher>,
+}
+
+impl Out {
+    /// Puts what waits on the per-robot keys: the copies of commands already
+    /// batched (in the order decided), then the newest state of each robot.
+    fn put_copies(
+        &self,
+        cmds: &mut Vec<StepCmd>,
+        states: &mut BTreeMap<u32, RobotState>,
+    ) -> anyhow::Result<()> {
+        for m in cmds.drain(..) {
+            if let Some((cmd, _)) = self.robots.get(&m.id) {
+                self.bus.send_now(cmd, &m)?;
+            }
+        }
+        for (id, m) in std::mem::take(states) {
+            if let Some((_, state)) = self.robots.get(&id) {
+                self.bus.send_now(state, &m)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What taking a batch of inputs brought.
+struct Taken {
+    decisions: Vec<Decision>,
+    /// A run-time adjacency was taken: the neighbours whose states are wanted now.
+    wanted: Option<Vec<u32>>,
+}
+
+impl Core {
+    /// Takes a batch of inputs, in order, and decides every hosted robot whose
+    /// fresh pose it brought. A batch of poses enters as the messages it carries,
+    /// obstacles first.
+    fn take(&mut self, events: Vec<Event>) -> Taken {
+        let mut batch = Vec::with_capacity(events.len());
+        for e in events {
+            match e {
+                Event::Poses(robots, obstacles) => {
+                    self.batch_heard_at = Some(Instant::now());
+                    batch.extend(
+                        obstacles
+                            .into_iter()
+                            .map(Event::Obstacle)
+                            .chain(robots.into_iter().map(Event::Pose)),
+                    );
+                }
+                e => batch.push(e),
+            }
+        }
+        // A message stamped in the future of the followed clock is dropped (SPEC §4);
+        // one stored earlier that the clock has since left behind (a wall-clock
+        // stamp before the simulation clock was heard) gives way to any newer one.
+        let now = self.clock.now();
+        let future = |stamp: f64| stamp > now + FUTURE_TOLERANCE;
+        let mut due: Vec<u32> = Vec::new();
+        let mut wanted = None;
+        for event in batch {
+            let stamp = match &event {
+                // Expanded above.
+                Event::Poses(..) => continue,
+                Event::Obstacle(m) => m.stamp,
+                Event::Reference(m) => m.stamp,
+                Event::State(m) => m.stamp,
+                Event::Pose(m) => m.stamp,
+                Event::Adjacency(m) => m.stamp,
+            };
+            if future(stamp) {
+                self.drops.drop_one(
+                    "event",
+                    "future-stamp",
+                    &format!("stamp {stamp} is ahead of the clock ({now})"),
+                );
+                continue;
+            }
+            match event {
+                Event::Poses(..) => {}
+                Event::Adjacency(m) => {
+                    if m.stamp < self.adjacency_stamp {
+                        self.drops.drop_one(
+                            "adjacency",
+                            "old",
+                            "an older adjacency than the one in use",
+                        );
+                        continue;
+                    }
+                    let mut taken = false;
+                    for r in self.robots.values_mut() {
+                        let before = r.neighbours.clone();
+                        if r.set_neighbours(&m) {
+                            taken = true;
+                            if before != r.neighbours {
+                                tracing::warn!(robot = r.id, neighbours = ?r.neighbours, "adjacency changed at run time (was {before:?})");
+                            }
+                        }
+                    }
+                    if !taken {
+                        self.drops.drop_one(
+                            "adjacency",
+                            "unknown-id",
+                            "the adjacency names none of this agent's robots",
+                        );
+                        continue;
+                    }
+                    self.adjacency_stamp = m.stamp;
+                    wanted = Some(
+                        self.robots
+                            .values()
+                            .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
+                            .collect(),
+                    );
+                }
+                Event::Obstacle(m) => {
+                    // The newest pose of an obstacle wins, as for robots: an
+                    // older one (a late or forged message) never moves it back.
+                    if self
+                        .obstacle_stamps
+                        .get(&m.id)
+                        .is_some_and(|&old| m.stamp < old && !future(old))
+                    {
+                        self.drops.drop_one(
+                            "obstacle-pose",
+                            "old",
+                            "older than the obstacle's pose in use",
+                        );
+                        continue;
+                    }
+                    self.obstacle_stamps.insert(m.id, m.stamp);
+                    self.world.obstacles.insert(
+                        m.id,
+                        Obstacle::Circle {
+                            center: Vec2::new(m.x, m.y),
+                            radius: m.radius,
+                        },
+                    );
+                }
+                Event::Reference(m) => {
+                    if let Some(r) = self.robots.get_mut(&m.id) {
+                        if r.reference
+                            .as_ref()
+                            .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
+                        {
+                            r.reference = Some(m);
+                        }
+                    }
+                }
+                Event::State(m) => {
+                    if self
+                        .world
+                        .states
+                        .get(&m.id)
+                        .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
+                    {
+                        self.world.states.insert(m.id, m);
+                    }
+                }
+                Event::Pose(m) => {
+                    let id = m.id;
+                    if self
+                        .world
+                        .poses
+                        .get(&id)
+                        .is_some_and(|old| m.stamp < old.stamp && !future(old.stamp))
+                    {
+                        continue;
+                    }
+                    self.world.poses.insert(id, m);
+                    if self.robots.contains_key(&id) && !due.contains(&id) {
+                        due.push(id);
+                    }
+                }
+            }
+        }
+        let mut decisions = Vec::with_capacity(due.len());
+        let dropped = self.drops.total();
+        for id in due {
+            let (Some(r), Some(m)) = (self.robots.get_mut(&id), self.world.poses.get(&id)) else {
+                continue;
+            };
+            let ready = m.stamp - r.last_answered >= self.min_gap
+                || (r.mode == "waiting" && r.reference.is_some());
+            if !ready {
+                continue;
+            }
+            let now = if self.clock.simulated() {
+                self.clock.heard().max(m.stamp)
+            } else {
+                socioform_net::clock::wall_now()
+            };
+            let d = r.decide(&self.params, &self.world, m, now, &self.timeouts, dropped);
+            log_mode(&mut self.logged, &d);
+            tracing::trace!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
+            decisions.push(d);
+        }
+        Taken { decisions, wanted }
+    }
+
+    /// Puts the commands of `decisions` at once, and what follows them: with a
+    /// command batch, the per-robot copies and the states COPY_DEFER later (and
+    /// STATE_DEFER at most after the oldest waiting), `copies_due`; without, the
+    /// states right after the commands when no input is `queued` behind them (or
+    /// after STATE_DEFER at most), so that a burst of poses is answered with every
+    /// command before the states of any of them.
+    fn answer(
+        &mut self,
+        out: &Out,
+        decisions: Vec<Decision>,
+        queued: bool,
+        started: Instant,
+    ) -> anyhow::Result<()> {
+        let decided_at = started.elapsed();
+        let decided = decisions.len();
+        if let Some(batch_pub) = &out.cmd_batch {
+            for chunk in decisions.chunks(MAX_BATCH) {
+                let m = CmdBatch {
+                    schema: SCHEMA,
+                    stamp: chunk.iter().map(|d| d.cmd.stamp).fold(f64::MIN, f64::max),
+                    cmds: chunk.iter().map(|d| d.cmd.clone()).collect(),
+                };
+                out.bus.send_now(batch_pub, &m)?;
+            }
+            if decided > 0 {
+                let now = Instant::now();
+                if self.pending_cmds.is_empty() && self.pending_states.is_empty() {
+                    self.states_waiting_since = now;
+                }
+                self.copies_due =
+                    Some((now + COPY_DEFER).min(self.states_waiting_since + STATE_DEFER));
+            }
+            for d in decisions {
+                self.pending_cmds.push(d.cmd);
+                self.pending_states.insert(d.state.id, d.state);
+            }
+        } else {
+            for d in &decisions {
+                if let Some((cmd, _)) = out.robots.get(&d.cmd.id) {
+                    out.bus.send_now(cmd, &d.cmd)?;
+                }
+            }
+            for d in decisions {
+                if self.pending_states.is_empty() {
+                    self.states_waiting_since = Instant::now();
+                }
+                self.pending_states.insert(d.state.id, d.state);
+            }
+            if !self.pending_states.is_empty()
+                && (!queued || self.states_waiting_since.elapsed() >= STATE_DEFER)
+            {
+                out.put_copies(&mut self.pending_cmds, &mut self.pending_states)?;
+            }
+        }
+        if decided > 0 {
+            tracing::debug!(
+                decisions = decided,
+                decided_us = decided_at.as_micros() as u64,
+                total_us = started.elapsed().as_micros() as u64,
+                "batch"
+            );
+        }
+        // Inputs that keep coming must not hold the copies back past their time.
+        self.put_copies_if_due(out, Instant::now())
+    }
+
+    /// Puts the copies and states that wait, if their time has come.
+    fn put_copies_if_due(&mut self, out: &Out, now: Instant) -> anyhow::Result<()> {
+        if self.copies_due.is_some_and(|t| t <= now) {
+            self.copies_due = None;
+            out.put_copies(&mut self.pending_cmds, &mut self.pending_states)?;
+        }
+        Ok(())
+    }
+
+    /// A robot whose own pose has gone stale stops (SPEC §5): it is decided again
+    /// on the pose it has, which the step answers with a stand. Under a simulation
+    /// clock, stale means older than the newest instant heard.
+    fn stop_the_stale(&mut self, out: &Out) -> anyhow::Result<()> {
+        let now = if self.clock.simulated() {
+            self.clock.heard()
+        } else {
+            self.clock.now()
+        };
+        let dropped = self.drops.total();
+        let stale: Vec<u32> = self
+            .robots
+            .values()
+            .filter(|r| {
+                r.reference.is_some()
+                    && self
+                        .world
+                        .poses
+                        .get(&r.id)
+                        .is_some_and(|q| now - q.stamp > self.timeouts.own_pose)
+            })
+            .map(|r| r.id)
+            .collect();
+        for id in stale {
+            // What waits goes first, so that nothing on a per-robot key is put
+            // after a newer message of the same robot.
+            self.copies_due = None;
+            out.put_copies(&mut self.pending_cmds, &mut self.pending_states)?;
+            let (Some(r), Some(own)) = (self.robots.get_mut(&id), self.world.poses.get(&id)) else {
+                continue;
+            };
+            let d = r.decide(&self.params, &self.world, own, now, &self.timeouts, dropped);
+            log_mode(&mut self.logged, &d);
+            if let Some((cmd, state)) = out.robots.get(&id) {
+                out.bus.send_now(cmd, &d.cmd)?;
+                out.bus.send_now(state, &d.state)?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Runs the hosted robots until `shutdown` resolves.
 pub async fn run(
     bus: Bus,
@@ -359,7 +712,6 @@ pub async fn run(
     opts: Options,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<()> {
-    let params = scenario.params.clone();
     let index_of: HashMap<u32, usize> = scenario
         .robots
         .iter()
@@ -400,6 +752,13 @@ pub async fn run(
             world.obstacles.insert(o.id, o.shape);
         }
     }
+    let round_obstacles: HashSet<u32> = world.obstacles.keys().copied().collect();
+    let mut wanted: Vec<u32> = robots
+        .values()
+        .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
+        .collect();
+    wanted.sort_unstable();
+    wanted.dedup();
 
     let clock = socioform_net::FollowedClock::default();
     let (tx, mut rx) = mpsc::channel::<Event>(4096);
@@ -408,6 +767,54 @@ pub async fn run(
     for &id in &opts.ids {
         tokens.push(bus.alive(&keys.alive("agent", &id.to_string())).await?);
     }
+
+    let mut publishers = HashMap::new();
+    for &id in &opts.ids {
+        // A robot's own command key is what it waits for when the agent hosts it
+        // alone; with several robots the batch below is, and the per-robot keys
+        // after it go out batched.
+        let cmd = if opts.ids.len() == 1 {
+            bus.express_publisher(&keys.robot_cmd(id)).await?
+        } else {
+            bus.publisher(&keys.robot_cmd(id)).await?
+        };
+        let state = bus.publisher(&keys.robot_state(id)).await?;
+        publishers.insert(id, (cmd, state));
+    }
+    // An agent hosting several robots also puts each decision's commands in one
+    // message (`<ns>/agent/<lowest id>/cmds`), before the per-robot keys.
+    let cmd_batch = match opts.ids.iter().min() {
+        Some(&host) if opts.ids.len() > 1 => {
+            Some(bus.express_publisher(&keys.cmd_batch(host)).await?)
+        }
+        _ => None,
+    };
+    let out = Arc::new(Out {
+        bus: bus.clone(),
+        robots: publishers,
+        cmd_batch,
+    });
+    let core = Arc::new(Mutex::new(Core {
+        params: scenario.params.clone(),
+        timeouts: opts.timeouts,
+        min_gap: 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999,
+        clock: clock.clone(),
+        drops: bus.drops.clone(),
+        robots,
+        world,
+        logged: HashMap::new(),
+        adjacency_stamp: f64::NEG_INFINITY,
+        obstacle_stamps: HashMap::new(),
+        pending_states: BTreeMap::new(),
+        states_waiting_since: Instant::now(),
+        pending_cmds: Vec::new(),
+        copies_due: None,
+        batch_heard_at: None,
+    }));
+    // Wakes the loop when the pose batch's subscriber has answered and left it
+    // something to do.
+    let answered = Arc::new(tokio::sync::Notify::new());
+
     {
         let (c, drops) = (clock.clone(), bus.drops.clone());
         subs.push(
@@ -427,8 +834,7 @@ pub async fn run(
     // The per-robot pose keys, heard until the localizer is heard putting whole
     // instants on `<ns>/vlm/poses`, and again once it has been silent there for
     // BATCH_SILENCE (a localizer of SPEC §4's keys only).
-    let known_robots: std::sync::Arc<std::collections::HashSet<u32>> =
-        std::sync::Arc::new(scenario.robots.iter().map(|r| r.id).collect());
+    let known_robots: Arc<HashSet<u32>> = Arc::new(scenario.robots.iter().map(|r| r.id).collect());
     let subscribe_pose_keys = || {
         let (tx, drops, k, bus) = (tx.clone(), bus.drops.clone(), keys.clone(), &bus);
         let known = known_robots.clone();
@@ -448,11 +854,9 @@ pub async fn run(
         }
     };
     let mut pose_keys = Some(subscribe_pose_keys().await?);
-    let mut batch_heard_at: Option<std::time::Instant> = None;
     {
         let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
-        let known: std::collections::HashSet<u32> =
-            scenario.obstacles.iter().map(|o| o.id).collect();
+        let known: HashSet<u32> = scenario.obstacles.iter().map(|o| o.id).collect();
         subs.push(
             bus.subscribe::<ObstaclePose, _>(&keys.obstacle_pose_all(), move |key, m| {
                 if k.id_at(key, 2) != Some(m.id) {
@@ -469,21 +873,43 @@ pub async fn run(
         );
     }
     {
-        // The whole instant in one message: the hosted robots are answered from it
-        // before the same poses arrive on their own keys (which then change nothing,
-        // as the step has answered that instant already).
-        let (tx, drops, robots) = (tx.clone(), bus.drops.clone(), known_robots.clone());
-        let obstacles: std::collections::HashSet<u32> = world.obstacles.keys().copied().collect();
+        // The whole instant in one message, answered in this callback: the hosted
+        // robots are decided and their commands put before the callback returns,
+        // as Zenoh's `z_pong` answers, with no hand-over to the loop's thread
+        // (which at 10 Hz has gone idle between ticks, and waking it was the
+        // largest part of the agent's share of the latency at 4 robots). The same
+        // poses arriving on their own keys later change nothing, as the step has
+        // answered that instant already.
+        let (drops, robots) = (bus.drops.clone(), known_robots.clone());
+        let (core, out, answered, tx) = (core.clone(), out.clone(), answered.clone(), tx.clone());
         subs.push(
             bus.subscribe::<PoseBatch, _>(&keys.pose_batch(), move |key, mut m| {
+                let started = Instant::now();
                 let (n, k) = (m.robots.len(), m.obstacles.len());
                 m.robots.retain(|p| robots.contains(&p.id));
-                m.obstacles.retain(|o| obstacles.contains(&o.id));
+                m.obstacles.retain(|o| round_obstacles.contains(&o.id));
                 for _ in 0..(n - m.robots.len()) + (k - m.obstacles.len()) {
                     drops.drop_one("pose-batch", "unknown-id", key);
                 }
-                if !m.robots.is_empty() || !m.obstacles.is_empty() {
-                    forward(&tx, &drops, Event::Poses(m.robots, m.obstacles));
+                if m.robots.is_empty() && m.obstacles.is_empty() {
+                    return;
+                }
+                let Ok(mut c) = core.lock() else {
+                    return;
+                };
+                // The loop is woken only when it has something to do: to stop
+                // hearing the per-robot pose keys, or to put the copies on time.
+                let wake_before = (c.batch_heard_at.is_none(), c.copies_due.is_none());
+                let taken = c.take(vec![Event::Poses(m.robots, m.obstacles)]);
+                // Inputs waiting in the loop's queue hold the states back, as there.
+                let queued = tx.capacity() < tx.max_capacity();
+                if let Err(e) = c.answer(&out, taken.decisions, queued, started) {
+                    tracing::warn!("answering a pose batch: {e:#}");
+                }
+                let wake = wake_before.0 || (wake_before.1 && c.copies_due.is_some());
+                drop(c);
+                if wake {
+                    answered.notify_one();
                 }
             })
             .await?,
@@ -512,12 +938,6 @@ pub async fn run(
             .await?,
         );
     }
-    let mut wanted: Vec<u32> = robots
-        .values()
-        .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
-        .collect();
-    wanted.sort_unstable();
-    wanted.dedup();
     let subscribe_state = |j: u32| {
         let (tx, drops, key, bus) = (tx.clone(), bus.drops.clone(), keys.robot_state(j), &bus);
         async move {
@@ -545,7 +965,13 @@ pub async fn run(
                 .robots
                 .iter()
                 .map(|r| keys.robot_pose(r.id))
-                .chain(world.obstacles.keys().map(|&id| keys.obstacle_pose(id)))
+                .chain(
+                    scenario
+                        .obstacles
+                        .iter()
+                        .filter(|o| matches!(o.shape, Obstacle::Circle { .. }))
+                        .map(|o| keys.obstacle_pose(o.id)),
+                )
                 .chain([keys.pose_batch()])
                 .chain(ref_keys.into_iter().map(|(_, key)| key))
                 .chain(wanted.iter().map(|&j| keys.robot_state(j)))
@@ -561,44 +987,26 @@ pub async fn run(
             .await?,
         );
     }
-    let mut logged: HashMap<u32, (String, Vec<u32>)> = HashMap::new();
-    let mut adjacency_stamp = f64::NEG_INFINITY;
-    let mut obstacle_stamps: HashMap<u32, f64> = HashMap::new();
-    let mut publishers = HashMap::new();
-    for &id in &opts.ids {
-        // A robot's own command key is what it waits for when the agent hosts it
-        // alone; with several robots the batch below is, and the per-robot keys
-        // after it go out batched.
-        let cmd = if opts.ids.len() == 1 {
-            bus.express_publisher(&keys.robot_cmd(id)).await?
-        } else {
-            bus.publisher(&keys.robot_cmd(id)).await?
-        };
-        let state = bus.publisher(&keys.robot_state(id)).await?;
-        publishers.insert(id, (cmd, state));
-    }
-    // An agent hosting several robots also puts each decision's commands in one
-    // message (`<ns>/agent/<lowest id>/cmds`), before the per-robot keys.
-    let cmd_batch = match opts.ids.iter().min() {
-        Some(&host) if opts.ids.len() > 1 => {
-            Some(bus.express_publisher(&keys.cmd_batch(host)).await?)
-        }
-        _ => None,
-    };
     tracing::info!(robots = ?opts.ids, "agent running");
 
-    // States decided but not yet published (the newest per robot), and since when.
-    let mut pending_states: std::collections::BTreeMap<u32, RobotState> = Default::default();
-    let mut states_waiting_since = std::time::Instant::now();
-    // An agent that puts command batches: the per-robot copies of the commands
-    // already batched, waiting with the states for `copies_due` (COPY_DEFER).
-    let mut pending_cmds: Vec<StepCmd> = Vec::new();
-    let mut copies_due: Option<tokio::time::Instant> = None;
-    let min_gap = 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999;
+    let lock = || {
+        core.lock()
+            .map_err(|_| anyhow::anyhow!("the agent's state lock"))
+    };
     let mut watchdog = tokio::time::interval(std::time::Duration::from_millis(100));
     watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     tokio::pin!(shutdown);
     loop {
+        let (copies_due, batch_heard_at) = {
+            let c = lock()?;
+            (c.copies_due, c.batch_heard_at)
+        };
+        if batch_heard_at.is_some() {
+            if let Some(sub) = pose_keys.take() {
+                tracing::info!("the localizer puts whole instants on {}; not hearing the per-robot pose keys while it does", keys.pose_batch());
+                let _ = sub.undeclare().await;
+            }
+        }
         // Biased: queued inputs are taken before the watchdog looks, so a robot
         // whose pose is waiting in the queue (the process was descheduled for a
         // moment while the clock, updated on arrival, moved on) is not called blind.
@@ -606,9 +1014,10 @@ pub async fn run(
             biased;
             _ = &mut shutdown => break,
             e = rx.recv() => match e { Some(e) => e, None => break },
-            _ = tokio::time::sleep_until(copies_due.unwrap_or_else(tokio::time::Instant::now)), if copies_due.is_some() => {
-                copies_due = None;
-                put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
+            // The pose batch's callback left something to do: see the top of the loop.
+            _ = answered.notified() => continue,
+            _ = tokio::time::sleep_until(copies_due.unwrap_or_else(Instant::now).into()), if copies_due.is_some() => {
+                lock()?.put_copies_if_due(&out, Instant::now())?;
                 continue;
             }
             _ = watchdog.tick() => {
@@ -617,304 +1026,52 @@ pub async fn run(
                 {
                     tracing::info!("no pose batch heard for {BATCH_SILENCE:?}; hearing the per-robot pose keys again");
                     pose_keys = Some(subscribe_pose_keys().await?);
+                    lock()?.batch_heard_at = None;
                 }
-                // A robot whose own pose has gone stale stops (SPEC §5). Under a
-                // simulation clock, stale means older than the newest instant heard.
-                let now = if clock.simulated() { clock.heard() } else { clock.now() };
-                for r in robots.values_mut() {
-                    let stale = world.poses.get(&r.id).is_none_or(|q| now - q.stamp > opts.timeouts.own_pose);
-                    if stale && r.reference.is_some() && world.poses.contains_key(&r.id) {
-                        // What waits goes first, so that nothing on a per-robot
-                        // key is put after a newer message of the same robot.
-                        copies_due = None;
-                        put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
-                        let own = world.poses[&r.id].clone();
-                        let d = r.decide(&params, &world, &own, now, &opts.timeouts, bus.drops.total());
-                        log_mode(&mut logged, &d);
-                        if let Some((cmd, state)) = publishers.get(&r.id) {
-                            bus.send(cmd, &d.cmd).await?;
-                            bus.send(state, &d.state).await?;
-                        }
-                    }
-                }
+                lock()?.stop_the_stale(&out)?;
                 continue;
             }
         };
         // Take every event already queued with this one, so that a burst (the poses
-        // of a hundred robots at one instant) is decided on everything it brings and
-        // every command goes out before any state.
-        let batch_started = std::time::Instant::now();
-        let mut batch = Vec::new();
-        let mut next = Some(event);
-        while let Some(e) = next {
-            match e {
-                // A batch of poses enters as the messages it carries, obstacles first.
-                Event::Poses(robots, obstacles) => {
-                    batch_heard_at = Some(std::time::Instant::now());
-                    if let Some(sub) = pose_keys.take() {
-                        tracing::info!("the localizer puts whole instants on {}; not hearing the per-robot pose keys while it does", keys.pose_batch());
-                        let _ = sub.undeclare().await;
-                    }
-                    batch.extend(
-                        obstacles
-                            .into_iter()
-                            .map(Event::Obstacle)
-                            .chain(robots.into_iter().map(Event::Pose)),
-                    )
-                }
-                e => batch.push(e),
-            }
-            next = if batch.len() < 8192 {
-                rx.try_recv().ok()
-            } else {
-                None
-            };
-        }
-        // A message stamped in the future of the followed clock is dropped (SPEC §4);
-        // one stored earlier that the clock has since left behind (a wall-clock
-        // stamp before the simulation clock was heard) gives way to any newer one.
-        let now = clock.now();
-        let future = |stamp: f64| stamp > now + FUTURE_TOLERANCE;
-        let mut due: Vec<u32> = Vec::new();
-        for event in batch {
-            let stamp = match &event {
-                Event::Poses(..) => continue,
-                Event::Obstacle(m) => m.stamp,
-                Event::Reference(m) => m.stamp,
-                Event::State(m) => m.stamp,
-                Event::Pose(m) => m.stamp,
-                Event::Adjacency(m) => m.stamp,
-            };
-            if future(stamp) {
-                bus.drops.drop_one(
-                    "event",
-                    "future-stamp",
-                    &format!("stamp {stamp} is ahead of the clock ({now})"),
-                );
-                continue;
-            }
-            match event {
-                Event::Adjacency(m) => {
-                    if m.stamp < adjacency_stamp {
-                        bus.drops.drop_one(
-                            "adjacency",
-                            "old",
-                            "an older adjacency than the one in use",
-                        );
-                        continue;
-                    }
-                    let mut taken = false;
-                    for r in robots.values_mut() {
-                        let before = r.neighbours.clone();
-                        if r.set_neighbours(&m) {
-                            taken = true;
-                            if before != r.neighbours {
-                                tracing::warn!(robot = r.id, neighbours = ?r.neighbours, "adjacency changed at run time (was {before:?})");
-                            }
-                        }
-                    }
-                    if !taken {
-                        bus.drops.drop_one(
-                            "adjacency",
-                            "unknown-id",
-                            "the adjacency names none of this agent's robots",
-                        );
-                        continue;
-                    }
-                    adjacency_stamp = m.stamp;
-                    let wanted: Vec<u32> = robots
-                        .values()
-                        .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
-                        .collect();
-                    for j in wanted {
-                        if let std::collections::hash_map::Entry::Vacant(e) = state_subs.entry(j) {
-                            e.insert(subscribe_state(j).await?);
-                            expected.extend(bus.expect([keys.robot_state(j)]).await?);
-                        }
-                    }
-                }
-                Event::Obstacle(m) => {
-                    // The newest pose of an obstacle wins, as for robots: an
-                    // older one (a late or forged message) never moves it back.
-                    if obstacle_stamps
-                        .get(&m.id)
-                        .is_some_and(|&old| m.stamp < old && !future(old))
-                    {
-                        bus.drops.drop_one(
-                            "obstacle-pose",
-                            "old",
-                            "older than the obstacle's pose in use",
-                        );
-                        continue;
-                    }
-                    obstacle_stamps.insert(m.id, m.stamp);
-                    world.obstacles.insert(
-                        m.id,
-                        Obstacle::Circle {
-                            center: Vec2::new(m.x, m.y),
-                            radius: m.radius,
-                        },
-                    );
-                }
-                Event::Reference(m) => {
-                    if let Some(r) = robots.get_mut(&m.id) {
-                        if r.reference
-                            .as_ref()
-                            .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
-                        {
-                            r.reference = Some(m);
-                        }
-                    }
-                }
-                Event::State(m) => {
-                    if world
-                        .states
-                        .get(&m.id)
-                        .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
-                    {
-                        world.states.insert(m.id, m);
-                    }
-                }
-                Event::Poses(..) => {}
-                Event::Pose(m) => {
-                    let id = m.id;
-                    if world
-                        .poses
-                        .get(&id)
-                        .is_some_and(|old| m.stamp < old.stamp && !future(old.stamp))
-                    {
-                        continue;
-                    }
-                    world.poses.insert(id, m);
-                    if robots.contains_key(&id) && !due.contains(&id) {
-                        due.push(id);
-                    }
-                }
+        // of a hundred robots at one instant, on their own keys) is decided on
+        // everything it brings and every command goes out before any state.
+        let started = Instant::now();
+        let mut batch = vec![event];
+        while batch.len() < 8192 {
+            match rx.try_recv() {
+                Ok(e) => batch.push(e),
+                Err(_) => break,
             }
         }
-        let mut decisions = Vec::with_capacity(due.len());
-        for id in due {
-            let (Some(r), Some(m)) = (robots.get_mut(&id), world.poses.get(&id)) else {
-                continue;
-            };
-            let ready = m.stamp - r.last_answered >= min_gap
-                || (r.mode == "waiting" && r.reference.is_some());
-            if !ready {
-                continue;
+        let wanted = {
+            let mut c = lock()?;
+            let taken = c.take(batch);
+            c.answer(&out, taken.decisions, !rx.is_empty(), started)?;
+            taken.wanted
+        };
+        for j in wanted.into_iter().flatten() {
+            if let std::collections::hash_map::Entry::Vacant(e) = state_subs.entry(j) {
+                e.insert(subscribe_state(j).await?);
+                expected.extend(bus.expect([keys.robot_state(j)]).await?);
             }
-            let now = if clock.simulated() {
-                clock.heard().max(m.stamp)
-            } else {
-                socioform_net::clock::wall_now()
-            };
-            let d = r.decide(&params, &world, m, now, &opts.timeouts, bus.drops.total());
-            log_mode(&mut logged, &d);
-            tracing::trace!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
-            decisions.push(d);
-        }
-        // The commands first: they are what the robots wait for. The states follow
-        // once no input is waiting (or after STATE_DEFER at most), so a burst of
-        // poses is answered with every command before the states of any of them.
-        // With a command batch, the per-robot copies and the states wait
-        // COPY_DEFER (and STATE_DEFER at most) after it.
-        let decided_at = batch_started.elapsed();
-        let decided = decisions.len();
-        let batch_sent_at;
-        if let Some(batch_pub) = &cmd_batch {
-            for chunk in decisions.chunks(MAX_BATCH) {
-                let m = CmdBatch {
-                    schema: SCHEMA,
-                    stamp: chunk.iter().map(|d| d.cmd.stamp).fold(f64::MIN, f64::max),
-                    cmds: chunk.iter().map(|d| d.cmd.clone()).collect(),
-                };
-                bus.send(batch_pub, &m).await?;
-            }
-            batch_sent_at = batch_started.elapsed();
-            if decided > 0 {
-                let now = std::time::Instant::now();
-                if pending_cmds.is_empty() && pending_states.is_empty() {
-                    states_waiting_since = now;
-                }
-                let due = (now + COPY_DEFER).min(states_waiting_since + STATE_DEFER);
-                copies_due = Some(due.into());
-            }
-            for d in decisions {
-                pending_cmds.push(d.cmd);
-                pending_states.insert(d.state.id, d.state);
-            }
-        } else {
-            batch_sent_at = batch_started.elapsed();
-            for d in &decisions {
-                if let Some((cmd, _)) = publishers.get(&d.cmd.id) {
-                    bus.send(cmd, &d.cmd).await?;
-                }
-            }
-            for d in decisions {
-                if pending_states.is_empty() {
-                    states_waiting_since = std::time::Instant::now();
-                }
-                pending_states.insert(d.state.id, d.state);
-            }
-            if !pending_states.is_empty()
-                && (rx.is_empty() || states_waiting_since.elapsed() >= STATE_DEFER)
-            {
-                put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
-            }
-        }
-        let decided_in = batch_started.elapsed();
-        if decided > 0 {
-            tracing::debug!(
-                decisions = decided,
-                decided_us = decided_at.as_micros() as u64,
-                batch_sent_us = batch_sent_at.as_micros() as u64,
-                decided_and_commanded_us = decided_in.as_micros() as u64,
-                total_us = batch_started.elapsed().as_micros() as u64,
-                "batch"
-            );
-        }
-        // Inputs that keep coming must not hold the copies back past their time.
-        if copies_due.is_some_and(|t| t <= tokio::time::Instant::now()) {
-            copies_due = None;
-            put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await?;
         }
     }
-    // What waits is put before the agent leaves (the copies of commands already
-    // batched, the last states), as far as the session still takes it.
-    if let Err(e) = put_copies(&bus, &publishers, &mut pending_cmds, &mut pending_states).await {
-        tracing::warn!("the last copies and states: {e:#}");
-    }
+    // The pose batch's subscriber goes first, so that nothing is decided after
+    // the last copies and states; what waits is then put before the agent leaves,
+    // as far as the session still takes it.
     drop(subs);
+    drop(pose_keys);
+    {
+        let mut c = lock()?;
+        let c = &mut *c;
+        if let Err(e) = out.put_copies(&mut c.pending_cmds, &mut c.pending_states) {
+            tracing::warn!("the last copies and states: {e:#}");
+        }
+    }
     drop(state_subs);
     drop(expected);
     drop(tokens);
     tracing::info!(dropped = ?bus.drops.snapshot(), "agent stopping");
-    Ok(())
-}
-
-/// Puts what waits on the per-robot keys: the copies of commands already batched
-/// (in the order decided), then the newest state of each robot.
-async fn put_copies(
-    bus: &Bus,
-    publishers: &HashMap<
-        u32,
-        (
-            zenoh::pubsub::Publisher<'static>,
-            zenoh::pubsub::Publisher<'static>,
-        ),
-    >,
-    cmds: &mut Vec<StepCmd>,
-    states: &mut std::collections::BTreeMap<u32, RobotState>,
-) -> anyhow::Result<()> {
-    for m in cmds.drain(..) {
-        if let Some((cmd, _)) = publishers.get(&m.id) {
-            bus.send(cmd, &m).await?;
-        }
-    }
-    for (id, m) in std::mem::take(states) {
-        if let Some((_, state)) = publishers.get(&id) {
-            bus.send(state, &m).await?;
-        }
-    }
     Ok(())
 }
 

@@ -114,6 +114,21 @@ impl Bus {
             .map_err(|e| anyhow!("put {}: {e}", publisher.key_expr()))
     }
 
+    /// Publishes a message through a declared publisher from a thread that does
+    /// not wait on the runtime (a subscriber's callback, as Zenoh's `z_pong`
+    /// answers): the message enters Zenoh's queue before this returns.
+    pub fn send_now<M: Message>(
+        &self,
+        publisher: &zenoh::pubsub::Publisher<'static>,
+        m: &M,
+    ) -> anyhow::Result<()> {
+        use zenoh::Wait;
+        publisher
+            .put(encode(m))
+            .wait()
+            .map_err(|e| anyhow!("put {}: {e}", publisher.key_expr()))
+    }
+
     /// Subscribes to `key` (may be a pattern): every payload that decodes is given
     /// to `f` with its key; every other one is counted as dropped.
     pub async fn subscribe<M, F>(
