@@ -421,6 +421,33 @@ struct Taken {
 }
 
 impl Core {
+    fn new(
+        params: Params,
+        opts: &Options,
+        clock: socioform_net::FollowedClock,
+        drops: socioform_net::Drops,
+        robots: HashMap<u32, Robot>,
+        world: World,
+    ) -> Core {
+        Core {
+            params,
+            timeouts: opts.timeouts,
+            min_gap: 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999,
+            clock,
+            drops,
+            robots,
+            world,
+            logged: HashMap::new(),
+            adjacency_stamp: f64::NEG_INFINITY,
+            obstacle_stamps: HashMap::new(),
+            pending_states: BTreeMap::new(),
+            states_waiting_since: Instant::now(),
+            pending_cmds: Vec::new(),
+            copies_due: None,
+            batch_heard_at: None,
+        }
+    }
+
     /// Takes a batch of inputs, in order, and decides every hosted robot whose
     /// fresh pose it brought. A batch of poses enters as the messages it carries,
     /// obstacles first.
@@ -569,8 +596,11 @@ impl Core {
             let (Some(r), Some(m)) = (self.robots.get_mut(&id), self.world.poses.get(&id)) else {
                 continue;
             };
+            // A robot still waiting for its reference, or called blind (its pose
+            // old against the clock, which may not have been heard yet), is
+            // decided again on the next pose even of the same instant.
             let ready = m.stamp - r.last_answered >= self.min_gap
-                || (r.mode == "waiting" && r.reference.is_some());
+                || ((r.mode == "waiting" || r.mode == "blind") && r.reference.is_some());
             if !ready {
                 continue;
             }
@@ -794,23 +824,14 @@ pub async fn run(
         robots: publishers,
         cmd_batch,
     });
-    let core = Arc::new(Mutex::new(Core {
-        params: scenario.params.clone(),
-        timeouts: opts.timeouts,
-        min_gap: 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999,
-        clock: clock.clone(),
-        drops: bus.drops.clone(),
+    let core = Arc::new(Mutex::new(Core::new(
+        scenario.params.clone(),
+        &opts,
+        clock.clone(),
+        bus.drops.clone(),
         robots,
         world,
-        logged: HashMap::new(),
-        adjacency_stamp: f64::NEG_INFINITY,
-        obstacle_stamps: HashMap::new(),
-        pending_states: BTreeMap::new(),
-        states_waiting_since: Instant::now(),
-        pending_cmds: Vec::new(),
-        copies_due: None,
-        batch_heard_at: None,
-    }));
+    )));
     // Wakes the loop when the pose batch's subscriber has answered and left it
     // something to do.
     let answered = Arc::new(tokio::sync::Notify::new());
@@ -1233,6 +1254,47 @@ mod tests {
             vx: 0.1,
             vy: 0.0,
         }
+    }
+
+    /// A pose batch can reach the agent before the simulation clock's tick of
+    /// the same instant (another link, or a subscription the simulator learnt of
+    /// later): the robot is then called blind against the wall clock. While the
+    /// simulator gathers the lab it puts the same instant again and again, and the
+    /// robot must be decided again on it once the clock is heard, not stay blind
+    /// until the instants move on (seen in a paper run: all four robots blind for
+    /// the whole 60 s gather).
+    #[test]
+    fn a_robot_called_blind_before_the_clock_was_heard_is_decided_again_on_the_same_instant() {
+        let clock = socioform_net::FollowedClock::default();
+        let opts = Options {
+            ids: vec![1],
+            rate_hz: 10.0,
+            timeouts: Timeouts::default(),
+        };
+        let mut r = robot();
+        r.reference = Some(reference(0.0));
+        let mut core = Core::new(
+            Params::paper(),
+            &opts,
+            clock.clone(),
+            socioform_net::Drops::default(),
+            HashMap::from([(1, r)]),
+            World::default(),
+        );
+        let instant = || vec![Event::Poses(vec![pose(1, 0.0, 0.0, 0.0)], Vec::new())];
+        let first = core.take(instant());
+        assert_eq!(first.decisions.len(), 1);
+        assert_eq!(first.decisions[0].state.mode, "blind", "no clock heard yet");
+        assert!(clock.tick(0.0, 4.0, false));
+        let again = core.take(instant());
+        assert_eq!(
+            again.decisions.len(),
+            1,
+            "the same instant is decided again"
+        );
+        assert_ne!(again.decisions[0].state.mode, "blind");
+        // A robot that is not blind answers an instant once.
+        assert!(core.take(instant()).decisions.is_empty());
     }
 
     fn state(id: u32, stamp: f64) -> RobotState {

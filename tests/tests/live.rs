@@ -251,6 +251,17 @@ fn lab_up_paper(tag: &str, extra: &[&str]) -> std::path::PathBuf {
     let report: serde_json::Value = serde_json::from_str(&text).expect("json");
     assert_eq!(report["mode"], "live");
     assert_paper_acceptance(&report);
+    // Every agent answered the gathering instant before sim-world's wait ran out:
+    // a lab that starts only because the wait ended (its robots still waiting or
+    // blind) can meet the acceptance all the same, a minute late.
+    let log = std::fs::read_to_string(out.join("lab.log")).expect("lab.log");
+    assert!(
+        log.lines()
+            .any(|l| l.starts_with("sim-world ")
+                && l.contains("every agent is ready; the clock starts")),
+        "sim-world started without every agent ready: see {}",
+        out.join("lab.log").display()
+    );
     out
 }
 
