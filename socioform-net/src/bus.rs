@@ -108,15 +108,13 @@ impl Bus {
         publisher: &zenoh::pubsub::Publisher<'static>,
         m: &M,
     ) -> anyhow::Result<()> {
-        publisher
-            .put(encode(m))
-            .await
-            .map_err(|e| anyhow!("put {}: {e}", publisher.key_expr()))
+        self.send_now(publisher, m)
     }
 
-    /// Publishes a message through a declared publisher from a thread that does
-    /// not wait on the runtime (a subscriber's callback, as Zenoh's `z_pong`
-    /// answers): the message enters Zenoh's queue before this returns.
+    /// [`Bus::send`] for a thread that does not wait on the runtime (a
+    /// subscriber's callback, as Zenoh's `z_pong` answers): the message enters
+    /// Zenoh's queue before this returns. The two are the same put: a declared
+    /// publisher's put resolves at once (Zenoh's future for it is `ready(wait())`).
     pub fn send_now<M: Message>(
         &self,
         publisher: &zenoh::pubsub::Publisher<'static>,
