@@ -318,8 +318,6 @@ pub struct Options {
 enum Event {
     Pose(RobotPose),
     Obstacle(ObstaclePose),
-    /// The poses of one instant in one message (`<ns>/vlm/poses`), their ids known.
-    Poses(Vec<RobotPose>, Vec<ObstaclePose>),
     Reference(Reference),
     State(RobotState),
     Adjacency(Adjacency),
@@ -448,25 +446,23 @@ impl Core {
         }
     }
 
+    /// Takes the poses of one instant in one message (`<ns>/vlm/poses`, their ids
+    /// known) as the messages it carries, obstacles first, and decides as
+    /// [`Core::take`].
+    fn take_batch(&mut self, robots: Vec<RobotPose>, obstacles: Vec<ObstaclePose>) -> Taken {
+        self.batch_heard_at = Some(Instant::now());
+        self.take(
+            obstacles
+                .into_iter()
+                .map(Event::Obstacle)
+                .chain(robots.into_iter().map(Event::Pose))
+                .collect(),
+        )
+    }
+
     /// Takes a batch of inputs, in order, and decides every hosted robot whose
-    /// fresh pose it brought. A batch of poses enters as the messages it carries,
-    /// obstacles first.
-    fn take(&mut self, events: Vec<Event>) -> Taken {
-        let mut batch = Vec::with_capacity(events.len());
-        for e in events {
-            match e {
-                Event::Poses(robots, obstacles) => {
-                    self.batch_heard_at = Some(Instant::now());
-                    batch.extend(
-                        obstacles
-                            .into_iter()
-                            .map(Event::Obstacle)
-                            .chain(robots.into_iter().map(Event::Pose)),
-                    );
-                }
-                e => batch.push(e),
-            }
-        }
+    /// fresh pose it brought.
+    fn take(&mut self, batch: Vec<Event>) -> Taken {
         // A message stamped in the future of the followed clock is dropped (SPEC §4);
         // one stored earlier that the clock has since left behind (a wall-clock
         // stamp before the simulation clock was heard) gives way to any newer one.
@@ -476,8 +472,6 @@ impl Core {
         let mut wanted = None;
         for event in batch {
             let stamp = match &event {
-                // Expanded above.
-                Event::Poses(..) => continue,
                 Event::Obstacle(m) => m.stamp,
                 Event::Reference(m) => m.stamp,
                 Event::State(m) => m.stamp,
@@ -493,7 +487,6 @@ impl Core {
                 continue;
             }
             match event {
-                Event::Poses(..) => {}
                 Event::Adjacency(m) => {
                     if m.stamp < self.adjacency_stamp {
                         self.drops.drop_one(
@@ -901,14 +894,18 @@ pub async fn run(
         // largest part of the agent's share of the latency at 4 robots). The same
         // poses arriving on their own keys later change nothing, as the step has
         // answered that instant already.
-        let (drops, robots) = (bus.drops.clone(), known_robots.clone());
+        let (drops, robots, obstacles) = (
+            bus.drops.clone(),
+            known_robots.clone(),
+            round_obstacles.clone(),
+        );
         let (core, out, answered, tx) = (core.clone(), out.clone(), answered.clone(), tx.clone());
         subs.push(
             bus.subscribe::<PoseBatch, _>(&keys.pose_batch(), move |key, mut m| {
                 let started = Instant::now();
                 let (n, k) = (m.robots.len(), m.obstacles.len());
                 m.robots.retain(|p| robots.contains(&p.id));
-                m.obstacles.retain(|o| round_obstacles.contains(&o.id));
+                m.obstacles.retain(|o| obstacles.contains(&o.id));
                 for _ in 0..(n - m.robots.len()) + (k - m.obstacles.len()) {
                     drops.drop_one("pose-batch", "unknown-id", key);
                 }
@@ -921,7 +918,7 @@ pub async fn run(
                 // The loop is woken only when it has something to do: to stop
                 // hearing the per-robot pose keys, or to put the copies on time.
                 let wake_before = (c.batch_heard_at.is_none(), c.copies_due.is_none());
-                let taken = c.take(vec![Event::Poses(m.robots, m.obstacles)]);
+                let taken = c.take_batch(m.robots, m.obstacles);
                 // Inputs waiting in the loop's queue hold the states back, as there.
                 let queued = tx.capacity() < tx.max_capacity();
                 if let Err(e) = c.answer(&out, taken.decisions, queued, started) {
@@ -986,13 +983,7 @@ pub async fn run(
                 .robots
                 .iter()
                 .map(|r| keys.robot_pose(r.id))
-                .chain(
-                    scenario
-                        .obstacles
-                        .iter()
-                        .filter(|o| matches!(o.shape, Obstacle::Circle { .. }))
-                        .map(|o| keys.obstacle_pose(o.id)),
-                )
+                .chain(round_obstacles.iter().map(|&id| keys.obstacle_pose(id)))
                 .chain([keys.pose_batch()])
                 .chain(ref_keys.into_iter().map(|(_, key)| key))
                 .chain(wanted.iter().map(|&j| keys.robot_state(j)))
@@ -1281,12 +1272,12 @@ mod tests {
             HashMap::from([(1, r)]),
             World::default(),
         );
-        let instant = || vec![Event::Poses(vec![pose(1, 0.0, 0.0, 0.0)], Vec::new())];
-        let first = core.take(instant());
+        let instant = |core: &mut Core| core.take_batch(vec![pose(1, 0.0, 0.0, 0.0)], Vec::new());
+        let first = instant(&mut core);
         assert_eq!(first.decisions.len(), 1);
         assert_eq!(first.decisions[0].state.mode, "blind", "no clock heard yet");
         assert!(clock.tick(0.0, 4.0, false));
-        let again = core.take(instant());
+        let again = instant(&mut core);
         assert_eq!(
             again.decisions.len(),
             1,
@@ -1294,7 +1285,7 @@ mod tests {
         );
         assert_ne!(again.decisions[0].state.mode, "blind");
         // A robot that is not blind answers an instant once.
-        assert!(core.take(instant()).decisions.is_empty());
+        assert!(instant(&mut core).decisions.is_empty());
     }
 
     fn state(id: u32, stamp: f64) -> RobotState {
