@@ -4,7 +4,9 @@
 //! pose on its own key) and a reference for each; one `agent --ids 1-N` process
 //! answers each pose with a command (its batch on `<ns>/agent/1/cmds`, then each on
 //! `<ns>/robot/<id>/cmd` 2 ms later); the latency is the time from publishing a pose until the
-//! first command that answers it arrives here. The baselines, measured in the same
+//! first command that answers it arrives here, split by the agent's decision (the
+//! command's stamp; on loopback both processes read the same wall clock) into the
+//! way out and the way back. The baselines, measured in the same
 //! run and in turns with it, are raw Zenoh round trips between this process and a
 //! `bench-pong` process over loopback TCP with a payload of one pose's size,
 //! echoed in the subscriber's callback as Zenoh's `z_pong` does, both ways express
@@ -54,6 +56,18 @@ pub struct LatencyLine {
     pub lost: usize,
     pub p50_ms: f64,
     pub p99_ms: f64,
+    /// The way out, from a pose's stamp (this machine's wall clock, read as the
+    /// tick is built) until the agent decided its robot (the command's `stamp`,
+    /// the agent's wall clock, which on loopback is the same clock): the tick's
+    /// encoding and put, the crossing, the agent's decoding and the decisions
+    /// before this robot's in its batch.
+    pub to_decision_p50_ms: f64,
+    pub to_decision_p99_ms: f64,
+    /// The way back, from that decision until the command arrived here: the
+    /// agent's encoding and put of its batch (or of the copy), the crossing and
+    /// this process's decoding.
+    pub from_decision_p50_ms: f64,
+    pub from_decision_p99_ms: f64,
     pub raw_rtt_p50_ms: f64,
     pub raw_rtt_p99_ms: f64,
     /// The raw round trip of one message per tick at the run's rate.
@@ -466,6 +480,8 @@ pub async fn bench_latency(
         let keys = Keys::new("latency").map_err(|e| anyhow!(e))?;
         let sent: Arc<Mutex<HashMap<(u32, u64), Instant>>> = Arc::default();
         let latencies: Arc<Mutex<Vec<f64>>> = Arc::default();
+        // Per answered pose, the way out and the way back (ms), by the wall clock.
+        let legs: Arc<Mutex<Vec<(f64, f64)>>> = Arc::default();
         // A command answers its pose when it first arrives, in the agent's batch
         // or on its own key, as sim-world takes it.
         let by_batch: Arc<std::sync::atomic::AtomicUsize> = Arc::default();
@@ -481,13 +497,14 @@ pub async fn bench_latency(
             }
         };
         let answered = {
-            let (sent, latencies, by_batch, mark) = (
+            let (sent, latencies, legs, by_batch, mark) = (
                 sent.clone(),
                 latencies.clone(),
+                legs.clone(),
                 by_batch.clone(),
                 mark.clone(),
             );
-            move |at: Instant, m: &StepCmd, batch: bool| {
+            move |at: Instant, wall: f64, m: &StepCmd, batch: bool| {
                 if let Some(t0) = sent
                     .lock()
                     .ok()
@@ -495,6 +512,9 @@ pub async fn bench_latency(
                 {
                     if let Ok(mut l) = latencies.lock() {
                         l.push((at - t0).as_secs_f64() * 1e3);
+                    }
+                    if let Ok(mut l) = legs.lock() {
+                        l.push(((m.stamp - m.answers) * 1e3, (wall - m.stamp) * 1e3));
                     }
                     mark(m, 1);
                     if batch {
@@ -506,16 +526,16 @@ pub async fn bench_latency(
         let _sub = {
             let answered = answered.clone();
             bus.subscribe::<StepCmd, _>(&keys.robot_cmd_all(), move |_, m| {
-                answered(Instant::now(), &m, false);
+                answered(Instant::now(), wall_now(), &m, false);
                 mark(&m, 2);
             })
             .await?
         };
         let _batch_sub = bus
             .subscribe::<CmdBatch, _>(&keys.cmd_batch_all(), move |_, m| {
-                let at = Instant::now();
+                let (at, wall) = (Instant::now(), wall_now());
                 for c in &m.cmds {
-                    answered(at, c, true);
+                    answered(at, wall, c, true);
                 }
             })
             .await?;
@@ -641,6 +661,7 @@ pub async fn bench_latency(
             );
         }
         latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
+        legs.lock().map_err(|_| anyhow!("lock"))?.clear();
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
         by_batch.store(0, std::sync::atomic::Ordering::Relaxed);
         seen.lock().map_err(|_| anyhow!("lock"))?.clear();
@@ -707,6 +728,12 @@ pub async fn bench_latency(
         let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
         let p50 = quantile(&mut l, 0.5);
         let p99 = quantile(&mut l, 0.99);
+        let (mut out_ms, mut back_ms): (Vec<f64>, Vec<f64>) = legs
+            .lock()
+            .map_err(|_| anyhow!("lock"))?
+            .iter()
+            .copied()
+            .unzip();
         let rtt99 = quantile(&mut single, 0.99);
         let rate99 = quantile(&mut at_rate, 0.99);
         let burst99 = quantile(&mut burst, 0.99);
@@ -721,6 +748,10 @@ pub async fn bench_latency(
             lost,
             p50_ms: r(p50),
             p99_ms: r(p99),
+            to_decision_p50_ms: r(quantile(&mut out_ms, 0.5)),
+            to_decision_p99_ms: r(quantile(&mut out_ms, 0.99)),
+            from_decision_p50_ms: r(quantile(&mut back_ms, 0.5)),
+            from_decision_p99_ms: r(quantile(&mut back_ms, 0.99)),
             raw_rtt_p50_ms: r(quantile(&mut single, 0.5)),
             raw_rtt_p99_ms: r(rtt99),
             raw_rate_rtt_p50_ms: r(quantile(&mut at_rate, 0.5)),

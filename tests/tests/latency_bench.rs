@@ -71,6 +71,19 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
         samples,
         "every answered pose's command also arrives on its robot's own key: {v}"
     );
+    // The two legs, split at the agent's decision by the wall clock both processes
+    // read (a step of that clock could make one negative, so only their being
+    // measured is checked).
+    for k in [
+        "to_decision_p50_ms",
+        "to_decision_p99_ms",
+        "from_decision_p50_ms",
+        "from_decision_p99_ms",
+    ] {
+        assert!(num(k).is_finite(), "{k} in {v}");
+    }
+    assert!(num("to_decision_p99_ms") >= num("to_decision_p50_ms"));
+    assert!(num("from_decision_p99_ms") >= num("from_decision_p50_ms"));
     assert!(num("p99_ms") >= num("p50_ms"));
     assert!(num("raw_rtt_p99_ms") >= num("raw_rtt_p50_ms"));
 }
