@@ -479,9 +479,9 @@ pub async fn bench_latency(
         let bus = Bus::new(session.clone());
         let keys = Keys::new("latency").map_err(|e| anyhow!(e))?;
         let sent: Arc<Mutex<HashMap<(u32, u64), Instant>>> = Arc::default();
-        let latencies: Arc<Mutex<Vec<f64>>> = Arc::default();
-        // Per answered pose, the way out and the way back (ms), by the wall clock.
-        let legs: Arc<Mutex<Vec<(f64, f64)>>> = Arc::default();
+        // Per answered pose: its latency, and the way out and the way back by the
+        // wall clock (ms).
+        let latencies: Arc<Mutex<Vec<[f64; 3]>>> = Arc::default();
         // A command answers its pose when it first arrives, in the agent's batch
         // or on its own key, as sim-world takes it.
         let by_batch: Arc<std::sync::atomic::AtomicUsize> = Arc::default();
@@ -497,10 +497,9 @@ pub async fn bench_latency(
             }
         };
         let answered = {
-            let (sent, latencies, legs, by_batch, mark) = (
+            let (sent, latencies, by_batch, mark) = (
                 sent.clone(),
                 latencies.clone(),
-                legs.clone(),
                 by_batch.clone(),
                 mark.clone(),
             );
@@ -511,10 +510,11 @@ pub async fn bench_latency(
                     .and_then(|mut g| g.remove(&(m.id, m.answers.to_bits())))
                 {
                     if let Ok(mut l) = latencies.lock() {
-                        l.push((at - t0).as_secs_f64() * 1e3);
-                    }
-                    if let Ok(mut l) = legs.lock() {
-                        l.push(((m.stamp - m.answers) * 1e3, (wall - m.stamp) * 1e3));
+                        l.push([
+                            (at - t0).as_secs_f64() * 1e3,
+                            (m.stamp - m.answers) * 1e3,
+                            (wall - m.stamp) * 1e3,
+                        ]);
                     }
                     mark(m, 1);
                     if batch {
@@ -661,7 +661,6 @@ pub async fn bench_latency(
             );
         }
         latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
-        legs.lock().map_err(|_| anyhow!("lock"))?.clear();
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
         by_batch.store(0, std::sync::atomic::Ordering::Relaxed);
         seen.lock().map_err(|_| anyhow!("lock"))?.clear();
@@ -724,16 +723,12 @@ pub async fn bench_latency(
         let rss = rss_mib(agent.id());
         let _ = agent.kill();
         let _ = agent.wait();
-        let mut l = latencies.lock().map_err(|_| anyhow!("lock"))?.clone();
+        let answers = latencies.lock().map_err(|_| anyhow!("lock"))?.clone();
+        let column = |k: usize| answers.iter().map(|a| a[k]).collect::<Vec<f64>>();
+        let (mut l, mut out_ms, mut back_ms) = (column(0), column(1), column(2));
         let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
         let p50 = quantile(&mut l, 0.5);
         let p99 = quantile(&mut l, 0.99);
-        let (mut out_ms, mut back_ms): (Vec<f64>, Vec<f64>) = legs
-            .lock()
-            .map_err(|_| anyhow!("lock"))?
-            .iter()
-            .copied()
-            .unzip();
         let rtt99 = quantile(&mut single, 0.99);
         let rate99 = quantile(&mut at_rate, 0.99);
         let burst99 = quantile(&mut burst, 0.99);
