@@ -48,6 +48,7 @@ struct Cli {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> ExitCode {
     socioform_net::cli::init_logging();
+    let stop = socioform_net::shutdown::listen();
     let cli = Cli::parse();
     let ids = match (&cli.id, &cli.ids) {
         (Some(id), _) => vec![*id],
@@ -83,8 +84,8 @@ async fn main() -> ExitCode {
         rate_hz: cli.rate,
         timeouts,
     };
-    let result = socioform_net::cli::with_session(&cli.zenoh, |bus, keys| {
-        agent::run(bus, keys, scenario, opts, socioform_net::shutdown::signal())
+    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys| {
+        agent::run(bus, keys, scenario, opts, stop.wait())
     })
     .await;
     socioform_net::cli::exit(result)

@@ -153,6 +153,7 @@ fn run_live(
 ) -> anyhow::Result<sim_world::metrics::Report> {
     let rt = runtime()?;
     rt.block_on(async move {
+        let stop = socioform_net::shutdown::listen();
         let _server = match foxglove {
             Some(addr) => {
                 let (tee, server) = sim_world::foxglove::serve(&addr).await?;
@@ -161,8 +162,8 @@ fn run_live(
             }
             None => None,
         };
-        socioform_net::cli::with_session(&zenoh, |bus, keys| {
-            live::run_live(bus, keys, s, opts, socioform_net::shutdown::signal())
+        socioform_net::cli::with_session(&zenoh, &stop, |bus, keys| {
+            live::run_live(bus, keys, s, opts, stop.wait())
         })
         .await
     })
@@ -315,13 +316,14 @@ fn main() -> ExitCode {
                 .then(|| std::time::Duration::from_secs_f64(wait_for_subscriber));
             (|| {
                 let rec = socioform_record::read(&recording)?;
-                let stats = runtime()?.block_on(socioform_net::cli::with_session(
-                    &zenoh,
-                    |bus, keys| async move {
-                        let stop = socioform_net::shutdown::signal();
-                        sim_world::replay::replay(&bus, &keys, &rec, speed, wait, stop).await
-                    },
-                ))?;
+                let stats = runtime()?.block_on(async {
+                    let stop = socioform_net::shutdown::listen();
+                    let stopped = stop.wait();
+                    socioform_net::cli::with_session(&zenoh, &stop, |bus, keys| async move {
+                        sim_world::replay::replay(&bus, &keys, &rec, speed, wait, stopped).await
+                    })
+                    .await
+                })?;
                 println!("{}", serde_json::to_string(&stats)?);
                 Ok(())
             })()
@@ -362,11 +364,5 @@ fn main() -> ExitCode {
             Ok(())
         })(),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    socioform_net::cli::exit(result)
 }

@@ -100,8 +100,27 @@ impl ZenohArgs {
     /// Opens the Zenoh session.
     pub async fn open(&self) -> anyhow::Result<zenoh::Session> {
         let config = self.config()?;
-        zenoh::open(config)
-            .await
+        // A client waits here for its router (the compose lab's `timeout_ms: -1`):
+        // the line says what the process is waiting for.
+        let mode = config.get_json("mode").unwrap_or_default();
+        let connect = config.get_json("connect/endpoints").unwrap_or_default();
+        tracing::info!(
+            mode = mode.trim_matches('"'),
+            connect = %connect,
+            "opening the Zenoh session"
+        );
+        // Zenoh's open holds the thread that awaits it until the session is open
+        // (it blocks in place), so it runs on a thread of its own: a stop asked
+        // for meanwhile can end the wait (`cli::with_session`).
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        std::thread::Builder::new()
+            .name("zenoh-open".into())
+            .spawn(move || {
+                let _ = tx.send(zenoh::Wait::wait(zenoh::open(config)));
+            })
+            .context("start the thread that opens the Zenoh session")?;
+        rx.await
+            .map_err(|_| anyhow!("the thread opening the Zenoh session ended"))?
             .map_err(|e| anyhow!("open Zenoh session: {e}"))
     }
 }

@@ -32,22 +32,56 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
 
 /// Opens the Zenoh session the arguments describe, runs `f` on it until it
 /// returns, and closes the session (bounded: `close` can hang on a lossy link).
-pub async fn with_session<T, F, Fut>(zenoh: &crate::ZenohArgs, f: F) -> anyhow::Result<T>
+/// A stop asked for while the session is still opening (a client waiting for its
+/// router) ends it there with [`StoppedBeforeOpen`], which [`exit`] reports as a
+/// clean stop.
+pub async fn with_session<T, F, Fut>(
+    zenoh: &crate::ZenohArgs,
+    stop: &crate::shutdown::Shutdown,
+    f: F,
+) -> anyhow::Result<T>
 where
     F: FnOnce(crate::Bus, socioform_wire::Keys) -> Fut,
     Fut: std::future::Future<Output = anyhow::Result<T>>,
 {
     let keys = zenoh.keys()?;
-    let session = zenoh.open().await?;
+    let session = tokio::select! {
+        biased;
+        _ = stop.wait() => return Err(StoppedBeforeOpen.into()),
+        s = zenoh.open() => s?,
+    };
     let out = f(crate::Bus::new(session.clone()), keys).await;
     let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
     out
 }
 
-/// The exit code of a binary's run: an error is printed on one line and exits 1.
+/// SIGINT or SIGTERM came before the Zenoh session opened: the process stops
+/// having done nothing, which is not a failure.
+#[derive(Debug)]
+pub struct StoppedBeforeOpen;
+
+impl std::fmt::Display for StoppedBeforeOpen {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("stopped (SIGINT or SIGTERM) before the Zenoh session opened")
+    }
+}
+
+impl std::error::Error for StoppedBeforeOpen {}
+
+/// Whether `e` is a stop before the session opened (see [`with_session`]).
+pub fn stopped_before_open(e: &anyhow::Error) -> bool {
+    e.downcast_ref::<StoppedBeforeOpen>().is_some()
+}
+
+/// The exit code of a binary's run: an error is printed on one line and exits 1;
+/// a stop before the session opened is logged and exits 0.
 pub fn exit(result: anyhow::Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if stopped_before_open(&e) => {
+            tracing::info!("{e}");
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE

@@ -1,27 +1,95 @@
-//! SIGINT and SIGTERM as one future.
+//! SIGINT and SIGTERM, heard from the moment a process asks to hear them.
+//!
+//! The listeners are installed when [`listen`] is called, as each binary
+//! starts (before anything that can wait), not when a future is first polled: a
+//! signal that arrives while the Zenoh session is still opening (a client waiting
+//! for its router, as the docker-compose lab's processes do) is kept and stops the
+//! process as soon as it can. Without a listener, the signal's default action
+//! would kill the process outright, or, for a container's first process, be
+//! ignored until Docker's kill after its grace period.
 
-/// Resolves at the first SIGINT or SIGTERM.
-pub async fn signal() {
+use std::future::Future;
+use std::pin::Pin;
+
+use tokio::sync::watch;
+
+/// A stop asked for by SIGINT or SIGTERM, since [`listen`] was called. Clones see
+/// the same stop.
+#[derive(Clone, Debug)]
+pub struct Shutdown(watch::Receiver<bool>);
+
+/// Installs the SIGINT and SIGTERM listeners now. Needs a Tokio runtime.
+pub fn listen() -> Shutdown {
+    let (tx, rx) = watch::channel(false);
+    let os = os_signal();
+    tokio::spawn(async move {
+        os.await;
+        let _ = tx.send(true);
+    });
+    Shutdown(rx)
+}
+
+impl Shutdown {
+    /// Whether a stop has been asked for.
+    pub fn requested(&self) -> bool {
+        *self.0.borrow()
+    }
+
+    /// Resolves once a stop has been asked for (at once if it already has been).
+    pub fn wait(&self) -> impl Future<Output = ()> + Send + 'static {
+        let mut rx = self.0.clone();
+        async move {
+            // An error means the listening task is gone with its runtime: stop too.
+            let _ = rx.wait_for(|&stop| stop).await;
+        }
+    }
+}
+
+/// The first SIGINT or SIGTERM, its listeners installed before this returns.
+fn os_signal() -> Pin<Box<dyn Future<Output = ()> + Send>> {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{signal, SignalKind};
-        match (
+        if let (Ok(mut i), Ok(mut t)) = (
             signal(SignalKind::interrupt()),
             signal(SignalKind::terminate()),
         ) {
-            (Ok(mut i), Ok(mut t)) => {
+            return Box::pin(async move {
                 tokio::select! {
                     _ = i.recv() => {}
                     _ = t.recv() => {}
                 }
-            }
-            _ => {
-                let _ = tokio::signal::ctrl_c().await;
-            }
+            });
         }
     }
-    #[cfg(not(unix))]
-    {
+    Box::pin(async {
         let _ = tokio::signal::ctrl_c().await;
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_signal_that_comes_before_anyone_waits_is_kept() {
+        let stop = listen();
+        assert!(!stop.requested());
+        // Without a listener installed by `listen` itself, this SIGTERM would end
+        // the test process.
+        let status = std::process::Command::new("kill")
+            .args(["-TERM", &std::process::id().to_string()])
+            .status()
+            .expect("run kill");
+        assert!(status.success(), "kill: {status}");
+        tokio::time::timeout(Duration::from_secs(10), stop.wait())
+            .await
+            .expect("the stop was not seen within 10 s");
+        assert!(stop.requested());
+        // A clone made after the stop sees it at once.
+        tokio::time::timeout(Duration::from_secs(1), stop.clone().wait())
+            .await
+            .expect("a later clone does not see the stop");
     }
 }

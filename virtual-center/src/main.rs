@@ -29,6 +29,7 @@ struct Cli {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> ExitCode {
     socioform_net::cli::init_logging();
+    let stop = socioform_net::shutdown::listen();
     let cli = Cli::parse();
     let scenario = match socioform_net::cli::load_scenario(&cli.scenario) {
         Ok(s) => s,
@@ -38,8 +39,8 @@ async fn main() -> ExitCode {
         rate_hz: cli.rate,
         wall_start_delay: cli.wall_start_delay,
     };
-    let result = socioform_net::cli::with_session(&cli.zenoh, |bus, keys| {
-        virtual_center::run(bus, keys, scenario, opts, socioform_net::shutdown::signal())
+    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys| {
+        virtual_center::run(bus, keys, scenario, opts, stop.wait())
     })
     .await;
     socioform_net::cli::exit(result)

@@ -194,9 +194,13 @@ fn serve(a: RunArgs) -> Result<(), ExitCode> {
             .enable_all()
             .build()
             .context("start the async runtime")?;
-        let summary = rt.block_on(socioform_net::cli::with_session(&a.zenoh, |bus, keys| {
-            run::run(bus, keys, pipeline, opts, socioform_net::shutdown::signal())
-        }))?;
+        let summary = rt.block_on(async {
+            let stop = socioform_net::shutdown::listen();
+            socioform_net::cli::with_session(&a.zenoh, &stop, |bus, keys| {
+                run::run(bus, keys, pipeline, opts, stop.wait())
+            })
+            .await
+        })?;
         println!("{}", serde_json::to_string(&summary)?);
         Ok(())
     })();

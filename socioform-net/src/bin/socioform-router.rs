@@ -25,6 +25,7 @@ struct Cli {
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> ExitCode {
     socioform_net::cli::init_logging();
+    let stop = socioform_net::shutdown::listen();
     let mut cli = Cli::parse();
     cli.zenoh.mode = Some(Mode::Router);
     if cli.zenoh.listen.is_empty() && cli.zenoh.config.is_none() {
@@ -32,10 +33,11 @@ async fn main() -> ExitCode {
     }
     let id = cli.id.clone();
     let listen = cli.zenoh.listen.clone();
-    let result = socioform_net::cli::with_session(&cli.zenoh, |bus, keys| async move {
+    let stopped = stop.wait();
+    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys| async move {
         let _token = bus.alive(&keys.alive("router", &id)).await?;
         tracing::info!(?listen, "router up");
-        socioform_net::shutdown::signal().await;
+        stopped.await;
         tracing::info!("router stopping");
         Ok(())
     })
