@@ -11,6 +11,10 @@
 #                   kernel without sch_netem, iptables NFQUEUE and `lab netem`)
 #   5. router       the router's container restarted
 #
+# and last, stop-waiting: an agent's container started without its router, so that
+# it waits for it, then `docker-compose stop`: it must stop at SIGTERM within 5 s
+# with exit code 0, not sit out Docker's 10 s grace and be killed.
+#
 # Each run is judged by `lab check` (deploy/lab/src/check.rs): no two robot centres
 # under 0.40 m, the faulty robot reacts as SPEC §5 says, the others keep walking,
 # and afterwards every goal is reached with every formation's final RMS ≤ 0.05 m.
@@ -19,7 +23,7 @@
 #
 # Environment: SOCIOFORM_TIME_SCALE (2), SOCIOFORM_LOCALIZATION (truth | vision),
 # SOCIOFORM_TEST_OUT (out/compose-test), SOCIOFORM_CASES (all: "paper disconnect
-# pause kill lossy-link router"), SOCIOFORM_NO_BUILD=1 (use the release binaries
+# pause kill lossy-link router stop-waiting"), SOCIOFORM_NO_BUILD=1 (use the release binaries
 # already built), SOCIOFORM_IMAGE, CARGO_TARGET_DIR (target). Needs root for nsenter.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -30,7 +34,7 @@ OUT_ROOT="${SOCIOFORM_TEST_OUT:-$ROOT/out/compose-test}"
 # Absolute: docker-compose reads a relative bind-mount source as a volume's name.
 mkdir -p "$OUT_ROOT"
 OUT_ROOT="$(cd "$OUT_ROOT" && pwd)"
-CASES="${SOCIOFORM_CASES:-paper disconnect pause kill lossy-link router}"
+CASES="${SOCIOFORM_CASES:-paper disconnect pause kill lossy-link router stop-waiting}"
 FAULT_AT=12      # simulated s: every robot is walking then
 FAULT_WALL_S=5   # how long a fault lasts (wall s)
 RUN_DEADLINE_S=300
@@ -344,6 +348,54 @@ run_case() {
   return 0
 }
 
+# An agent's container waiting for a router that is not there (`--no-deps`), stopped:
+# SIGTERM must end it at once with exit code 0 (it is the container's first process,
+# which the kernel hands only the signals it has a handler for).
+stop_waiting_case() {
+  local out="$OUT_ROOT/stop-waiting" why="" id t0 t1 took="" rc="" end
+  rm -rf "$out"
+  mkdir -p "$out"
+  say "case stop-waiting: agent-1 up without its router"
+  if ! SOCIOFORM_OUT="$out" compose up -d --no-deps agent-1 >"$out/compose-up.log" 2>&1; then
+    why="docker-compose up failed (see $out/compose-up.log)"
+  else
+    id="$(cid agent-1)"
+    end=$((SECONDS + 60))
+    until docker logs "$id" 2>&1 | grep -q "opening the Zenoh session"; do
+      if ((SECONDS >= end)); then
+        why="agent-1 never said it was opening its session"
+        break
+      fi
+      sleep 0.2
+    done
+    if [[ -z "$why" ]]; then
+      t0="$(now)"
+      compose stop --timeout 10 agent-1 >"$out/compose-stop.log" 2>&1 || true
+      t1="$(now)"
+      took="$(elapsed "$t0" "$t1")"
+      rc="$(state "$id" '{{.State.ExitCode}}')"
+      docker logs "$id" >"$out/agent-1.log" 2>&1 || true
+      if [[ "$rc" != 0 ]]; then
+        why="agent-1 exited with $rc"
+      elif ! awk -v t="$took" 'BEGIN { exit !(t < 5) }'; then
+        why="docker-compose stop took $took s"
+      elif ! grep -q "before the Zenoh session opened" "$out/agent-1.log"; then
+        why="agent-1 did not say it stopped before its session opened"
+      fi
+    fi
+  fi
+  teardown
+  local line="docker-compose stop of an agent waiting for its router: ${took:-?} s, exit code ${rc:-?}"
+  if [[ -z "$why" ]]; then
+    PASSED=$((PASSED + 1))
+    SUMMARY+=("PASS  $(printf '%-11s' stop-waiting) $line")
+  else
+    FAILED=$((FAILED + 1))
+    SUMMARY+=("FAIL  $(printf '%-11s' stop-waiting) $line — $why (outputs: $out)")
+  fi
+  say "${SUMMARY[-1]}"
+}
+
 mkdir -p "$OUT_ROOT"
 for c in $CASES; do
   case "$c" in
@@ -353,6 +405,7 @@ for c in $CASES; do
     kill) run_case kill kill agent-3 3 stop ;;
     lossy-link) run_case lossy-link lossy-link agent-4 4 degrade ;;
     router) run_case router router router all stop ;;
+    stop-waiting) stop_waiting_case ;;
     *)
       echo "error: unknown case $c" >&2
       exit 2
