@@ -133,3 +133,8 @@ fn sim_world_waiting_for_its_router_stops_at_sigterm() {
         "TERM",
     );
 }
+
+#[test]
+fn vlm_server_waiting_for_its_router_stops_at_sigterm() {
+    stops_while_opening("vlm-server", &["--scenario".into(), paper()], "TERM");
+}
