@@ -249,6 +249,18 @@ FAILED=0
 SUMMARY=()
 BASELINE=""
 
+# record NAME LINE WHY: one summary line, PASS when WHY is empty.
+record() {
+  if [[ -z "$3" ]]; then
+    PASSED=$((PASSED + 1))
+    SUMMARY+=("PASS  $(printf '%-11s' "$1") $2")
+  else
+    FAILED=$((FAILED + 1))
+    SUMMARY+=("FAIL  $(printf '%-11s' "$1") $2 — $3")
+  fi
+  say "${SUMMARY[-1]}"
+}
+
 # run_case NAME [FAULT SERVICE FAULTY EXPECT]
 run_case() {
   local name="$1" fault="${2:-}" svc="${3:-}" faulty="${4:-}" expect="${5:-}"
@@ -336,14 +348,7 @@ run_case() {
   [[ -n "$fault" && -n "${t0:-}" ]] && line="$line; fault t = ${t0}–${t1:-?} s (applied by ${t0b:-?} s)"
   [[ -n "$figures" ]] && line="$line; $figures"
   [[ -n "$NOTE" ]] && line="$line; $NOTE"
-  if [[ -z "$why" ]]; then
-    PASSED=$((PASSED + 1))
-    SUMMARY+=("PASS  $(printf '%-11s' "$name") $line")
-  else
-    FAILED=$((FAILED + 1))
-    SUMMARY+=("FAIL  $(printf '%-11s' "$name") $line — $why (outputs: $out)")
-  fi
-  say "${SUMMARY[-1]}"
+  record "$name" "$line" "${why:+$why (outputs: $out)}"
   [[ "$name" == paper && -z "$why" ]] && BASELINE="$out"
   return 0
 }
@@ -385,15 +390,8 @@ stop_waiting_case() {
     fi
   fi
   teardown
-  local line="docker-compose stop of an agent waiting for its router: ${took:-?} s, exit code ${rc:-?}"
-  if [[ -z "$why" ]]; then
-    PASSED=$((PASSED + 1))
-    SUMMARY+=("PASS  $(printf '%-11s' stop-waiting) $line")
-  else
-    FAILED=$((FAILED + 1))
-    SUMMARY+=("FAIL  $(printf '%-11s' stop-waiting) $line — $why (outputs: $out)")
-  fi
-  say "${SUMMARY[-1]}"
+  record stop-waiting "docker-compose stop of an agent waiting for its router: ${took:-?} s, exit code ${rc:-?}" \
+    "${why:+$why (outputs: $out)}"
 }
 
 mkdir -p "$OUT_ROOT"

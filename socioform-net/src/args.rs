@@ -105,7 +105,11 @@ impl ZenohArgs {
         let mode = config.get_json("mode").unwrap_or_default();
         let connect = config.get_json("connect/endpoints").unwrap_or_default();
         tracing::info!(
-            mode = mode.trim_matches('"'),
+            // Unset, the mode is Zenoh's default.
+            mode = match mode.trim_matches('"') {
+                "" | "null" => "peer",
+                m => m,
+            },
             connect = %connect,
             "opening the Zenoh session"
         );

@@ -68,17 +68,12 @@ impl std::fmt::Display for StoppedBeforeOpen {
 
 impl std::error::Error for StoppedBeforeOpen {}
 
-/// Whether `e` is a stop before the session opened (see [`with_session`]).
-pub fn stopped_before_open(e: &anyhow::Error) -> bool {
-    e.downcast_ref::<StoppedBeforeOpen>().is_some()
-}
-
 /// The exit code of a binary's run: an error is printed on one line and exits 1;
 /// a stop before the session opened is logged and exits 0.
 pub fn exit(result: anyhow::Result<()>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) if stopped_before_open(&e) => {
+        Err(e) if e.is::<StoppedBeforeOpen>() => {
             tracing::info!("{e}");
             ExitCode::SUCCESS
         }
