@@ -56,6 +56,21 @@ async fn missing_links(sessions: &[zenoh::Session], limit: Duration) -> Vec<Stri
     }
 }
 
+/// For each session, the indices of the sessions it holds a link to.
+async fn links_of(sessions: &[zenoh::Session]) -> Vec<Vec<usize>> {
+    let zids: Vec<_> = sessions.iter().map(|s| s.zid()).collect();
+    let mut links = Vec::new();
+    for s in sessions {
+        let peers: Vec<_> = s.info().peers_zid().await.collect();
+        links.push(
+            (0..zids.len())
+                .filter(|&k| peers.contains(&zids[k]))
+                .collect(),
+        );
+    }
+    links
+}
+
 async fn close(sessions: Vec<zenoh::Session>) {
     for s in sessions {
         let _ = tokio::time::timeout(Duration::from_secs(2), s.close()).await;
@@ -139,6 +154,9 @@ fn kill_connections(port: u16) -> HashSet<(u16, u16)> {
 #[ignore = "kills TCP connections with `ss -K`, which needs root (CAP_NET_ADMIN) and a kernel \
             with INET_DIAG_DESTROY; scripts/test.sh runs it when it runs as root"]
 async fn a_link_lost_between_two_processes_is_made_again() {
+    // Zenoh's own warnings (a refused handshake, a transport closed while a link
+    // joined it) go to the captured stderr that a failure shows.
+    zenoh::init_log_from_env_or("warn");
     let n = 5;
     let ports = ports(n);
     let mut sessions = Vec::new();
@@ -219,11 +237,24 @@ async fn a_link_lost_between_two_processes_is_made_again() {
                      killed; everyone heard everyone again after {:.2} s",
                     after.as_secs_f64()
                 ),
-                Err(unheard) => panic!(
-                    "round {round}: after killing {killed} connections on the listener of \
-                     process {victim}, these (from, to) pairs were still unheard 10 s later: \
-                     {unheard:?}"
-                ),
+                Err(unheard) => {
+                    // What the next reader needs: who holds a link to whom, and
+                    // whether the deafness ends at all.
+                    let links = links_of(&sessions).await;
+                    let later = everyone_hears_everyone(Duration::from_secs(30)).await;
+                    panic!(
+                        "round {round}: after killing {killed} connections on the listener of \
+                         process {victim}, these (from, to) pairs were still unheard 10 s \
+                         later: {unheard:?}; links then: {links:?}; {}",
+                        match later {
+                            Ok(t) => format!(
+                                "everyone heard everyone {:.1} s after that",
+                                t.as_secs_f64()
+                            ),
+                            Err(u) => format!("still unheard 30 s after that: {u:?}"),
+                        }
+                    )
+                }
             }
         }
         // Every pair's link was on one of the listeners when its turn came.
