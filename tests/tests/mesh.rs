@@ -3,7 +3,7 @@
 //! processes started before it. Zenoh peers do not forward for each other, so
 //! every pair needs its own link, and one that is lost must be made again.
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -54,21 +54,6 @@ async fn missing_links(sessions: &[zenoh::Session], limit: Duration) -> Vec<Stri
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-}
-
-/// For each session, the indices of the sessions it holds a link to.
-async fn links_of(sessions: &[zenoh::Session]) -> Vec<Vec<usize>> {
-    let zids: Vec<_> = sessions.iter().map(|s| s.zid()).collect();
-    let mut links = Vec::new();
-    for s in sessions {
-        let peers: Vec<_> = s.info().peers_zid().await.collect();
-        links.push(
-            (0..zids.len())
-                .filter(|&k| peers.contains(&zids[k]))
-                .collect(),
-        );
-    }
-    links
 }
 
 async fn close(sessions: Vec<zenoh::Session>) {
@@ -146,92 +131,178 @@ fn kill_connections(port: u16) -> HashSet<(u16, u16)> {
     killed
 }
 
-/// Links lost between processes of a lab come back: for each process in turn,
-/// every TCP connection on its listener is killed, and within 10 s every
-/// process hears every other again (a message put by each reaches each). Each
-/// round kills every link once. Three rounds.
-#[tokio::test(flavor = "multi_thread")]
-#[ignore = "kills TCP connections with `ss -K`, which needs root (CAP_NET_ADMIN) and a kernel \
-            with INET_DIAG_DESTROY; scripts/test.sh runs it when it runs as root"]
-async fn a_link_lost_between_two_processes_is_made_again() {
-    // Zenoh's own warnings (a refused handshake, a transport closed while a link
-    // joined it) go to the captured stderr that a failure shows.
-    zenoh::init_log_from_env_or("warn");
-    let n = 5;
-    let ports = ports(n);
-    let mut sessions = Vec::new();
-    for i in 0..n {
-        sessions.push(open(&ports, i).await);
-    }
-    let missing = missing_links(&sessions, Duration::from_secs(10)).await;
-    assert!(missing.is_empty(), "the mesh did not form: {missing:?}");
-    // Every (from, to) pair heard since the last check.
-    let heard: Arc<Mutex<HashSet<(usize, usize)>>> = Arc::default();
-    let mut subs = Vec::new();
-    for (to, s) in sessions.iter().enumerate() {
-        let heard = heard.clone();
-        subs.push(
-            s.declare_subscriber(format!("meshtest/{to}"))
-                .callback(move |sample| {
-                    let from: usize = String::from_utf8_lossy(&sample.payload().to_bytes())
-                        .parse()
-                        .expect("sender index");
-                    heard
-                        .lock()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .insert((from, to));
-                })
-                .await
-                .expect("subscribe"),
-        );
-    }
-    let all: HashSet<(usize, usize)> = (0..n)
-        .flat_map(|a| (0..n).filter(move |&b| b != a).map(move |b| (a, b)))
-        .collect();
-    // Puts from everyone to everyone until every pair was heard, or `limit` passes.
-    let everyone_hears_everyone = |limit: Duration| {
-        let (sessions, heard, all) = (sessions.clone(), heard.clone(), all.clone());
-        async move {
-            let start = Instant::now();
-            heard.lock().unwrap_or_else(|e| e.into_inner()).clear();
-            loop {
-                for (from, s) in sessions.iter().enumerate() {
-                    for to in (0..sessions.len()).filter(|&to| to != from) {
-                        s.put(format!("meshtest/{to}"), from.to_string())
-                            .await
-                            .expect("put");
+/// One process of the mesh (`mesh-peer`), what it said on stdout kept as it comes.
+struct Peers {
+    children: Vec<std::process::Child>,
+    said: Arc<Mutex<Said>>,
+}
+
+#[derive(Default)]
+struct Said {
+    /// Each process's Zenoh id, once its session is open.
+    zids: Vec<Option<String>>,
+    /// For each (from, to) pair, the instants of the last two messages heard.
+    heard: HashMap<(usize, usize), (Instant, Instant)>,
+    /// For each process, the Zenoh ids of the peers it last said it links to.
+    links: Vec<Vec<String>>,
+}
+
+impl Peers {
+    /// Starts the `n` processes in order, each once the one before has opened
+    /// its session (as `lab up` starts a lab's processes).
+    fn start(ports: &[u16]) -> Peers {
+        let n = ports.len();
+        let said = Arc::new(Mutex::new(Said {
+            zids: vec![None; n],
+            links: vec![Vec::new(); n],
+            ..Said::default()
+        }));
+        let list = ports
+            .iter()
+            .map(u16::to_string)
+            .collect::<Vec<_>>()
+            .join(",");
+        let mut peers = Peers {
+            children: Vec::new(),
+            said: said.clone(),
+        };
+        for i in 0..n {
+            let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mesh-peer"))
+                .args(["--index", &i.to_string(), "--ports", &list])
+                .stdin(std::process::Stdio::piped())
+                .stdout(std::process::Stdio::piped())
+                .spawn()
+                .expect("start mesh-peer");
+            let out = child.stdout.take().expect("stdout");
+            peers.children.push(child);
+            let said = said.clone();
+            std::thread::spawn(move || {
+                use std::io::BufRead;
+                for line in std::io::BufReader::new(out).lines() {
+                    let Ok(line) = line else { break };
+                    let mut s = said.lock().unwrap_or_else(|e| e.into_inner());
+                    if let Some(zid) = line.strip_prefix("ready ") {
+                        s.zids[i] = Some(zid.to_string());
+                    } else if let Some(from) = line.strip_prefix("heard ") {
+                        let from: usize = from.parse().expect("sender index");
+                        let now = Instant::now();
+                        let e = s.heard.entry((from, i)).or_insert((now, now));
+                        *e = (e.1, now);
+                    } else if let Some(zids) = line.strip_prefix("links ") {
+                        s.links[i] = zids
+                            .split(',')
+                            .filter(|z| !z.is_empty())
+                            .map(String::from)
+                            .collect();
                     }
                 }
-                tokio::time::sleep(Duration::from_millis(50)).await;
-                let got = heard.lock().unwrap_or_else(|e| e.into_inner()).clone();
-                let mut unheard: Vec<_> = all.difference(&got).copied().collect();
-                if unheard.is_empty() {
-                    return Ok(start.elapsed());
-                }
-                if start.elapsed() > limit {
-                    unheard.sort_unstable();
-                    return Err(unheard);
-                }
-                heard.lock().unwrap_or_else(|e| e.into_inner()).clear();
+            });
+            let deadline = Instant::now() + Duration::from_secs(30);
+            while peers.lock().zids[i].is_none() {
+                assert!(
+                    Instant::now() < deadline,
+                    "mesh-peer {i} did not open its session within 30 s"
+                );
+                std::thread::sleep(Duration::from_millis(10));
             }
         }
-    };
-    everyone_hears_everyone(Duration::from_secs(10))
-        .await
-        .expect("everyone hears everyone before any link is lost");
+        peers
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Said> {
+        self.said.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Waits until every process has heard every other twice since `since` (a
+    /// message in flight when a link was killed counts for nothing); the time
+    /// that took, or the pairs still unheard when `limit` passes.
+    fn everyone_hears_everyone(
+        &self,
+        since: Instant,
+        limit: Duration,
+    ) -> Result<Duration, Vec<(usize, usize)>> {
+        let n = self.children.len();
+        loop {
+            let mut unheard: Vec<(usize, usize)> = {
+                let s = self.lock();
+                (0..n)
+                    .flat_map(|a| (0..n).filter(move |&b| b != a).map(move |b| (a, b)))
+                    .filter(|pair| {
+                        s.heard
+                            .get(pair)
+                            .is_none_or(|&(before_last, _)| before_last <= since)
+                    })
+                    .collect()
+            };
+            if unheard.is_empty() {
+                return Ok(since.elapsed());
+            }
+            if since.elapsed() > limit {
+                unheard.sort_unstable();
+                return Err(unheard);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// For each process, the indices of the processes it links to.
+    fn links(&self) -> Vec<Vec<usize>> {
+        let s = self.lock();
+        s.links
+            .iter()
+            .map(|zids| {
+                (0..s.zids.len())
+                    .filter(|&k| s.zids[k].as_ref().is_some_and(|z| zids.contains(z)))
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+impl Drop for Peers {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Links lost between processes of a lab come back: five processes of a
+/// loopback mesh (`mesh-peer`, each a process of its own with its own Zenoh
+/// session, as in `lab up`); for each in turn, every TCP connection on its
+/// listener is killed, and within 10 s every process hears every other again
+/// (messages put by each reach each). Each round kills every link once. Three
+/// rounds.
+#[test]
+#[ignore = "kills TCP connections with `ss -K`, which needs root (CAP_NET_ADMIN) and a kernel \
+            with INET_DIAG_DESTROY; scripts/test.sh runs it when it runs as root"]
+fn a_link_lost_between_two_processes_is_made_again() {
+    let n = 5;
+    let ports = ports(n);
+    let peers = Peers::start(&ports);
+    peers
+        .everyone_hears_everyone(Instant::now(), Duration::from_secs(10))
+        .unwrap_or_else(|unheard| {
+            panic!(
+                "the mesh did not form: {unheard:?} unheard; links {:?}",
+                peers.links()
+            )
+        });
     // Each link lies on one process's listener: that of the process that
-    // opened it (its configured connection, or one Zenoh's gossip opened).
+    // opened it (its configured connection).
     let pairs = n * (n - 1) / 2;
     for round in 0..3 {
         let mut killed_in_round = 0;
         for (victim, &port) in ports.iter().enumerate() {
             let killed = kill_connections(port).len();
+            let since = Instant::now();
             if killed == 0 {
                 println!("round {round}, process {victim}: no connection on its listener");
                 continue;
             }
             killed_in_round += killed;
-            match everyone_hears_everyone(Duration::from_secs(10)).await {
+            match peers.everyone_hears_everyone(since, Duration::from_secs(10)) {
                 Ok(after) => println!(
                     "round {round}, process {victim}: {killed} connections on its listener \
                      killed; everyone heard everyone again after {:.2} s",
@@ -240,8 +311,9 @@ async fn a_link_lost_between_two_processes_is_made_again() {
                 Err(unheard) => {
                     // What the next reader needs: who holds a link to whom, and
                     // whether the deafness ends at all.
-                    let links = links_of(&sessions).await;
-                    let later = everyone_hears_everyone(Duration::from_secs(30)).await;
+                    let links = peers.links();
+                    let later =
+                        peers.everyone_hears_everyone(Instant::now(), Duration::from_secs(30));
                     panic!(
                         "round {round}: after killing {killed} connections on the listener of \
                          process {victim}, these (from, to) pairs were still unheard 10 s \
@@ -263,6 +335,4 @@ async fn a_link_lost_between_two_processes_is_made_again() {
             "round {round} killed {killed_in_round} connections, fewer than the {pairs} links"
         );
     }
-    drop(subs);
-    close(sessions).await;
 }

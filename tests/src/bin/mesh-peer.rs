@@ -1,0 +1,76 @@
+//! One process of the mesh test (`tests/tests/mesh.rs`): a Zenoh session opened
+//! as a lab process opens it (the product's Zenoh settings and
+//! `lab::port::mesh_endpoints`), which puts its index on every other process's
+//! key every 50 ms and says on stdout, a line each, what it hears:
+//! `ready <zid>` once the session is open, `heard <index>` for each message,
+//! and `links <zid>,<zid>,…` whenever the set of peers it holds a link to
+//! changes. Zenoh's warnings go to stderr. It ends when its stdin closes.
+
+use std::time::Duration;
+
+use clap::Parser;
+use lab::port::mesh_endpoints;
+use socioform_net::ZenohArgs;
+
+#[derive(Parser)]
+struct Cli {
+    /// This process's place in the mesh (it connects to the ports before it)
+    #[arg(long)]
+    index: usize,
+    /// Every process's listening port, in start order, comma separated
+    #[arg(long, value_delimiter = ',', required = true)]
+    ports: Vec<u16>,
+}
+
+#[derive(Parser)]
+struct Zenoh {
+    #[command(flatten)]
+    zenoh: ZenohArgs,
+}
+
+#[tokio::main(flavor = "multi_thread", worker_threads = 2)]
+async fn main() -> anyhow::Result<()> {
+    zenoh::init_log_from_env_or("warn");
+    let cli = Cli::parse();
+    // The test holds this process's stdin: when the test ends, however it ends,
+    // so does this process.
+    std::thread::spawn(|| {
+        let _ = std::io::copy(&mut std::io::stdin(), &mut std::io::sink());
+        std::process::exit(0);
+    });
+    anyhow::ensure!(cli.index < cli.ports.len(), "--index past --ports");
+    let mut argv = vec!["mesh-peer".to_string(), "--no-multicast-scouting".into()];
+    argv.extend(mesh_endpoints(&cli.ports, cli.index));
+    let session = Zenoh::try_parse_from(argv)?.zenoh.open().await?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    let _sub = session
+        .declare_subscriber(format!("meshtest/{}", cli.index))
+        .callback(move |sample| {
+            let _ = tx.send(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned());
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
+    println!("ready {}", session.zid());
+    let mut tick = tokio::time::interval(Duration::from_millis(50));
+    let mut links = None;
+    loop {
+        tokio::select! {
+            Some(from) = rx.recv() => println!("heard {from}"),
+            _ = tick.tick() => {
+                for to in (0..cli.ports.len()).filter(|&to| to != cli.index) {
+                    session
+                        .put(format!("meshtest/{to}"), cli.index.to_string())
+                        .await
+                        .map_err(|e| anyhow::anyhow!("put: {e}"))?;
+                }
+                let mut now: Vec<String> =
+                    session.info().peers_zid().await.map(|z| z.to_string()).collect();
+                now.sort();
+                if links.as_ref() != Some(&now) {
+                    println!("links {}", now.join(","));
+                    links = Some(now);
+                }
+            }
+        }
+    }
+}
