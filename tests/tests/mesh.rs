@@ -131,7 +131,8 @@ fn kill_connections(port: u16) -> HashSet<(u16, u16)> {
     killed
 }
 
-/// One process of the mesh (`mesh-peer`), what it said on stdout kept as it comes.
+/// The processes of the mesh (`mesh-peer`), and what each said on stdout, kept
+/// as it comes.
 struct Peers {
     children: Vec<std::process::Child>,
     said: Arc<Mutex<Said>>,
@@ -141,15 +142,40 @@ struct Peers {
 struct Said {
     /// Each process's Zenoh id, once its session is open.
     zids: Vec<Option<String>>,
-    /// For each (from, to) pair, the instants of the last two messages heard.
-    heard: HashMap<(usize, usize), (Instant, Instant)>,
+    /// For each (from, to) pair, when the last two messages heard were put (the
+    /// sender's wall clock, nanoseconds since the epoch); the first message
+    /// heard has no earlier one.
+    heard: HashMap<(usize, usize), (Option<u128>, u128)>,
     /// For each process, the Zenoh ids of the peers it last said it links to.
     links: Vec<Vec<String>>,
+    /// Lines on stdout that said nothing this test knows.
+    unreadable: usize,
+}
+
+/// An instant on both clocks: the test's own, and the wall clock that stamps
+/// the messages (the same clock for every process on this machine).
+#[derive(Clone, Copy)]
+struct Since {
+    at: Instant,
+    wall: u128,
+}
+
+impl Since {
+    fn now() -> Since {
+        Since {
+            at: Instant::now(),
+            wall: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos())
+                .unwrap_or(0),
+        }
+    }
 }
 
 impl Peers {
     /// Starts the `n` processes in order, each once the one before has opened
-    /// its session (as `lab up` starts a lab's processes).
+    /// its session (`lab up` starts them together; the test above opens its
+    /// sessions so).
     fn start(ports: &[u16]) -> Peers {
         let n = ports.len();
         let said = Arc::new(Mutex::new(Said {
@@ -169,6 +195,7 @@ impl Peers {
         for i in 0..n {
             let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mesh-peer"))
                 .args(["--index", &i.to_string(), "--ports", &list])
+                .env("RUST_LOG", "warn")
                 .stdin(std::process::Stdio::piped())
                 .stdout(std::process::Stdio::piped())
                 .spawn()
@@ -181,24 +208,31 @@ impl Peers {
                 for line in std::io::BufReader::new(out).lines() {
                     let Ok(line) = line else { break };
                     let mut s = said.lock().unwrap_or_else(|e| e.into_inner());
+                    let heard = line
+                        .strip_prefix("heard ")
+                        .and_then(|h| h.split_once(' '))
+                        .and_then(|(f, t)| {
+                            Some((f.parse::<usize>().ok()?, t.parse::<u128>().ok()?))
+                        });
                     if let Some(zid) = line.strip_prefix("ready ") {
                         s.zids[i] = Some(zid.to_string());
-                    } else if let Some(from) = line.strip_prefix("heard ") {
-                        let from: usize = from.parse().expect("sender index");
-                        let now = Instant::now();
-                        let e = s.heard.entry((from, i)).or_insert((now, now));
-                        *e = (e.1, now);
+                    } else if let Some((from, sent)) = heard {
+                        let last = s.heard.get(&(from, i)).map(|&(_, last)| last);
+                        s.heard.insert((from, i), (last, sent));
                     } else if let Some(zids) = line.strip_prefix("links ") {
                         s.links[i] = zids
                             .split(',')
                             .filter(|z| !z.is_empty())
                             .map(String::from)
                             .collect();
+                    } else {
+                        s.unreadable += 1;
                     }
                 }
             });
             let deadline = Instant::now() + Duration::from_secs(30);
             while peers.lock().zids[i].is_none() {
+                peers.none_ended();
                 assert!(
                     Instant::now() < deadline,
                     "mesh-peer {i} did not open its session within 30 s"
@@ -213,31 +247,41 @@ impl Peers {
         self.said.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Waits until every process has heard every other twice since `since` (a
-    /// message in flight when a link was killed counts for nothing); the time
-    /// that took, or the pairs still unheard when `limit` passes.
+    /// Fails the test at once if a process has ended.
+    fn none_ended(&mut self) {
+        for (k, c) in self.children.iter_mut().enumerate() {
+            if let Ok(Some(status)) = c.try_wait() {
+                panic!("mesh-peer {k} ended ({status}); its stderr is above");
+            }
+        }
+    }
+
+    /// Waits until every process has heard two messages from every other put
+    /// after `since` (one put just before a link was killed counts for nothing);
+    /// the time that took, or the pairs still unheard when `limit` passes.
     fn everyone_hears_everyone(
-        &self,
-        since: Instant,
+        &mut self,
+        since: Since,
         limit: Duration,
     ) -> Result<Duration, Vec<(usize, usize)>> {
         let n = self.children.len();
         loop {
+            self.none_ended();
             let mut unheard: Vec<(usize, usize)> = {
                 let s = self.lock();
                 (0..n)
                     .flat_map(|a| (0..n).filter(move |&b| b != a).map(move |b| (a, b)))
                     .filter(|pair| {
-                        s.heard
-                            .get(pair)
-                            .is_none_or(|&(before_last, _)| before_last <= since)
+                        s.heard.get(pair).is_none_or(|&(before_last, _)| {
+                            before_last.is_none_or(|t| t <= since.wall)
+                        })
                     })
                     .collect()
             };
             if unheard.is_empty() {
-                return Ok(since.elapsed());
+                return Ok(since.at.elapsed());
             }
-            if since.elapsed() > limit {
+            if since.at.elapsed() > limit {
                 unheard.sort_unstable();
                 return Err(unheard);
             }
@@ -272,31 +316,29 @@ impl Drop for Peers {
 /// loopback mesh (`mesh-peer`, each a process of its own with its own Zenoh
 /// session, as in `lab up`); for each in turn, every TCP connection on its
 /// listener is killed, and within 10 s every process hears every other again
-/// (messages put by each reach each). Each round kills every link once. Three
-/// rounds.
+/// (messages put by each after the kill reach each). Each round kills every
+/// link once. Three rounds.
 #[test]
 #[ignore = "kills TCP connections with `ss -K`, which needs root (CAP_NET_ADMIN) and a kernel \
             with INET_DIAG_DESTROY; scripts/test.sh runs it when it runs as root"]
 fn a_link_lost_between_two_processes_is_made_again() {
     let n = 5;
     let ports = ports(n);
-    let peers = Peers::start(&ports);
-    peers
-        .everyone_hears_everyone(Instant::now(), Duration::from_secs(10))
-        .unwrap_or_else(|unheard| {
-            panic!(
-                "the mesh did not form: {unheard:?} unheard; links {:?}",
-                peers.links()
-            )
-        });
+    let mut peers = Peers::start(&ports);
+    if let Err(unheard) = peers.everyone_hears_everyone(Since::now(), Duration::from_secs(10)) {
+        panic!(
+            "the mesh did not form: {unheard:?} unheard; links {:?}",
+            peers.links()
+        )
+    }
     // Each link lies on one process's listener: that of the process that
     // opened it (its configured connection).
     let pairs = n * (n - 1) / 2;
     for round in 0..3 {
         let mut killed_in_round = 0;
         for (victim, &port) in ports.iter().enumerate() {
+            let since = Since::now();
             let killed = kill_connections(port).len();
-            let since = Instant::now();
             if killed == 0 {
                 println!("round {round}, process {victim}: no connection on its listener");
                 continue;
@@ -311,13 +353,14 @@ fn a_link_lost_between_two_processes_is_made_again() {
                 Err(unheard) => {
                     // What the next reader needs: who holds a link to whom, and
                     // whether the deafness ends at all.
-                    let links = peers.links();
+                    let (links, unreadable) = (peers.links(), peers.lock().unreadable);
                     let later =
-                        peers.everyone_hears_everyone(Instant::now(), Duration::from_secs(30));
+                        peers.everyone_hears_everyone(Since::now(), Duration::from_secs(30));
                     panic!(
                         "round {round}: after killing {killed} connections on the listener of \
                          process {victim}, these (from, to) pairs were still unheard 10 s \
-                         later: {unheard:?}; links then: {links:?}; {}",
+                         later: {unheard:?}; links then: {links:?}; lines no one could read: \
+                         {unreadable}; {}",
                         match later {
                             Ok(t) => format!(
                                 "everyone heard everyone {:.1} s after that",
@@ -329,7 +372,8 @@ fn a_link_lost_between_two_processes_is_made_again() {
                 }
             }
         }
-        // Every pair's link was on one of the listeners when its turn came.
+        // Every pair's link was on one of the listeners when its turn came (a
+        // peer that reconnects between `ss`'s two passes is counted twice).
         assert!(
             killed_in_round >= pairs,
             "round {round} killed {killed_in_round} connections, fewer than the {pairs} links"

@@ -1,10 +1,12 @@
 //! One process of the mesh test (`tests/tests/mesh.rs`): a Zenoh session opened
 //! as a lab process opens it (the product's Zenoh settings and
 //! `lab::port::mesh_endpoints`), which puts its index on every other process's
-//! key every 50 ms and says on stdout, a line each, what it hears:
-//! `ready <zid>` once the session is open, `heard <index>` for each message,
-//! and `links <zid>,<zid>,…` whenever the set of peers it holds a link to
-//! changes. Zenoh's warnings go to stderr. It ends when its stdin closes.
+//! key every 50 ms, each message stamped with the wall clock it was put at, and
+//! says on stdout, a line each, what it hears: `ready <zid>` once the session is
+//! open, `heard <index> <nanoseconds since the epoch>` for each message, and
+//! `links <zid>,<zid>,…` whenever the set of peers it holds a link to changes.
+//! Its log (Zenoh's warnings among it) goes to stderr. It ends when its stdin
+//! closes.
 
 use std::time::Duration;
 
@@ -30,7 +32,7 @@ struct Zenoh {
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
 async fn main() -> anyhow::Result<()> {
-    zenoh::init_log_from_env_or("warn");
+    socioform_net::cli::init_logging();
     let cli = Cli::parse();
     // The test holds this process's stdin: when the test ends, however it ends,
     // so does this process.
@@ -57,11 +59,18 @@ async fn main() -> anyhow::Result<()> {
         tokio::select! {
             Some(from) = rx.recv() => println!("heard {from}"),
             _ = tick.tick() => {
+                let sent = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_nanos())
+                    .unwrap_or(0);
                 for to in (0..cli.ports.len()).filter(|&to| to != cli.index) {
-                    session
-                        .put(format!("meshtest/{to}"), cli.index.to_string())
+                    // A put that fails is said and tried again at the next tick.
+                    if let Err(e) = session
+                        .put(format!("meshtest/{to}"), format!("{} {sent}", cli.index))
                         .await
-                        .map_err(|e| anyhow::anyhow!("put: {e}"))?;
+                    {
+                        eprintln!("mesh-peer {}: put to {to}: {e}", cli.index);
+                    }
                 }
                 let mut now: Vec<String> =
                     session.info().peers_zid().await.map(|z| z.to_string()).collect();
