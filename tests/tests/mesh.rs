@@ -7,85 +7,22 @@ use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use clap::Parser;
-use lab::port::mesh_endpoints;
-use socioform_net::ZenohArgs;
-
-#[derive(Parser)]
-struct Cli {
-    #[command(flatten)]
-    zenoh: ZenohArgs,
-}
-
-/// A session as a lab process opens it: the product's Zenoh settings (1 s
-/// lease), multicast scouting off, the mesh's endpoints for the `i`-th process.
-async fn open(ports: &[u16], i: usize) -> zenoh::Session {
-    let mut argv = vec!["mesh".to_string(), "--no-multicast-scouting".into()];
-    argv.extend(mesh_endpoints(ports, i));
-    Cli::try_parse_from(argv)
-        .expect("arguments parse")
-        .zenoh
-        .open()
-        .await
-        .expect("open session")
-}
-
 fn ports(n: usize) -> Vec<u16> {
     (0..n).map(|_| socioform_tests::free_port()).collect()
 }
 
-/// Waits until every session has a link to every other; the sessions lacking
-/// one when `limit` passes.
-async fn missing_links(sessions: &[zenoh::Session], limit: Duration) -> Vec<String> {
-    let start = Instant::now();
-    loop {
-        let mut missing = Vec::new();
-        for (k, s) in sessions.iter().enumerate() {
-            let linked = s.info().peers_zid().await.count();
-            if linked < sessions.len() - 1 {
-                missing.push(format!(
-                    "process {k}: {linked} of {} links",
-                    sessions.len() - 1
-                ));
-            }
-        }
-        if missing.is_empty() || start.elapsed() > limit {
-            return missing;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-}
-
-async fn close(sessions: Vec<zenoh::Session>) {
-    for s in sessions {
-        let _ = tokio::time::timeout(Duration::from_secs(2), s.close()).await;
-    }
-}
-
-/// The six processes of a paper lab open together, and a seventh (a tool
-/// listening in) once they run: every one links to every other within 5 s, in
-/// each of 10 tries.
-#[tokio::test(flavor = "multi_thread")]
-async fn every_process_of_a_loopback_lab_links_to_every_other() {
+/// The six processes of a paper lab start together, and a seventh (a tool
+/// listening in) once they run, each a process of its own (`mesh-peer`): every
+/// one links to every other within 5 s, in each of 10 tries.
+#[test]
+fn every_process_of_a_loopback_lab_links_to_every_other() {
     let mut failures = Vec::new();
     for attempt in 0..10 {
-        let ports = ports(7);
-        let opening: Vec<_> = (0..6)
-            .map(|i| {
-                let ports = ports.clone();
-                tokio::spawn(async move { open(&ports, i).await })
-            })
-            .collect();
-        let mut sessions = Vec::new();
-        for o in opening {
-            sessions.push(o.await.expect("join"));
-        }
-        sessions.push(open(&ports, 6).await);
-        let missing = missing_links(&sessions, Duration::from_secs(5)).await;
+        let mut peers = Peers::start(&ports(7), 6);
+        let missing = peers.missing_links(Duration::from_secs(5));
         if !missing.is_empty() {
             failures.push(format!("try {attempt}: {missing:?}"));
         }
-        close(sessions).await;
     }
     assert!(
         failures.is_empty(),
@@ -172,11 +109,38 @@ impl Since {
     }
 }
 
+/// Keeps what process `i` says on `out`, a line at a time, until it closes.
+fn read_said(i: usize, out: std::process::ChildStdout, said: &Mutex<Said>) {
+    use std::io::BufRead;
+    for line in std::io::BufReader::new(out).lines() {
+        let Ok(line) = line else { break };
+        let mut s = said.lock().unwrap_or_else(|e| e.into_inner());
+        let heard = line
+            .strip_prefix("heard ")
+            .and_then(|h| h.split_once(' '))
+            .and_then(|(f, t)| Some((f.parse::<usize>().ok()?, t.parse::<u128>().ok()?)));
+        if let Some(zid) = line.strip_prefix("ready ") {
+            s.zids[i] = Some(zid.to_string());
+        } else if let Some((from, sent)) = heard {
+            let last = s.heard.get(&(from, i)).map(|&(_, last)| last);
+            s.heard.insert((from, i), (last, sent));
+        } else if let Some(zids) = line.strip_prefix("links ") {
+            s.links[i] = zids
+                .split(',')
+                .filter(|z| !z.is_empty())
+                .map(String::from)
+                .collect();
+        } else {
+            s.unreadable += 1;
+        }
+    }
+}
+
 impl Peers {
-    /// Starts the `n` processes in order, each once the one before has opened
-    /// its session (`lab up` starts them together; the test above opens its
-    /// sessions so).
-    fn start(ports: &[u16]) -> Peers {
+    /// Starts the `n` processes: the first `together` at once (as `lab up`
+    /// starts a lab's), then each of the others once the one before has opened
+    /// its session.
+    fn start(ports: &[u16], together: usize) -> Peers {
         let n = ports.len();
         let said = Arc::new(Mutex::new(Said {
             zids: vec![None; n],
@@ -203,44 +167,46 @@ impl Peers {
             let out = child.stdout.take().expect("stdout");
             peers.children.push(child);
             let said = said.clone();
-            std::thread::spawn(move || {
-                use std::io::BufRead;
-                for line in std::io::BufReader::new(out).lines() {
-                    let Ok(line) = line else { break };
-                    let mut s = said.lock().unwrap_or_else(|e| e.into_inner());
-                    let heard = line
-                        .strip_prefix("heard ")
-                        .and_then(|h| h.split_once(' '))
-                        .and_then(|(f, t)| {
-                            Some((f.parse::<usize>().ok()?, t.parse::<u128>().ok()?))
-                        });
-                    if let Some(zid) = line.strip_prefix("ready ") {
-                        s.zids[i] = Some(zid.to_string());
-                    } else if let Some((from, sent)) = heard {
-                        let last = s.heard.get(&(from, i)).map(|&(_, last)| last);
-                        s.heard.insert((from, i), (last, sent));
-                    } else if let Some(zids) = line.strip_prefix("links ") {
-                        s.links[i] = zids
-                            .split(',')
-                            .filter(|z| !z.is_empty())
-                            .map(String::from)
-                            .collect();
-                    } else {
-                        s.unreadable += 1;
-                    }
-                }
-            });
-            let deadline = Instant::now() + Duration::from_secs(30);
-            while peers.lock().zids[i].is_none() {
-                peers.none_ended();
-                assert!(
-                    Instant::now() < deadline,
-                    "mesh-peer {i} did not open its session within 30 s"
-                );
-                std::thread::sleep(Duration::from_millis(10));
+            std::thread::spawn(move || read_said(i, out, &said));
+            if i + 1 >= together {
+                peers.wait_ready(0..=i);
             }
         }
         peers
+    }
+
+    /// Waits until each of `which` has opened its session (30 s at most).
+    fn wait_ready(&mut self, which: std::ops::RangeInclusive<usize>) {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while let Some(i) = which.clone().find(|&i| self.lock().zids[i].is_none()) {
+            self.none_ended();
+            assert!(
+                Instant::now() < deadline,
+                "mesh-peer {i} did not open its session within 30 s"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Waits until every process says it links to every other; the processes
+    /// lacking a link when `limit` passes.
+    fn missing_links(&mut self, limit: Duration) -> Vec<String> {
+        let start = Instant::now();
+        loop {
+            self.none_ended();
+            let n = self.children.len();
+            let missing: Vec<String> = self
+                .links()
+                .iter()
+                .enumerate()
+                .filter(|(_, linked)| linked.len() < n - 1)
+                .map(|(k, linked)| format!("process {k}: links to {linked:?}"))
+                .collect();
+            if missing.is_empty() || start.elapsed() > limit {
+                return missing;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Said> {
@@ -324,7 +290,7 @@ impl Drop for Peers {
 fn a_link_lost_between_two_processes_is_made_again() {
     let n = 5;
     let ports = ports(n);
-    let mut peers = Peers::start(&ports);
+    let mut peers = Peers::start(&ports, 1);
     if let Err(unheard) = peers.everyone_hears_everyone(Since::now(), Duration::from_secs(10)) {
         panic!(
             "the mesh did not form: {unheard:?} unheard; links {:?}",
