@@ -84,8 +84,8 @@ async fn main() -> ExitCode {
         rate_hz: cli.rate,
         timeouts,
     };
-    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys| {
-        agent::run(bus, keys, scenario, opts, stop.wait())
+    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys, stopped| {
+        agent::run(bus, keys, scenario, opts, stopped)
     })
     .await;
     socioform_net::cli::exit(result)

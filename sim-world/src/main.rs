@@ -162,8 +162,8 @@ fn run_live(
             }
             None => None,
         };
-        socioform_net::cli::with_session(&zenoh, &stop, |bus, keys| {
-            live::run_live(bus, keys, s, opts, stop.wait())
+        socioform_net::cli::with_session(&zenoh, &stop, |bus, keys, stopped| {
+            live::run_live(bus, keys, s, opts, stopped)
         })
         .await
     })
@@ -318,10 +318,13 @@ fn main() -> ExitCode {
                 let rec = socioform_record::read(&recording)?;
                 let stats = runtime()?.block_on(async {
                     let stop = socioform_net::shutdown::listen();
-                    let stopped = stop.wait();
-                    socioform_net::cli::with_session(&zenoh, &stop, |bus, keys| async move {
-                        sim_world::replay::replay(&bus, &keys, &rec, speed, wait, stopped).await
-                    })
+                    socioform_net::cli::with_session(
+                        &zenoh,
+                        &stop,
+                        |bus, keys, stopped| async move {
+                            sim_world::replay::replay(&bus, &keys, &rec, speed, wait, stopped).await
+                        },
+                    )
                     .await
                 })?;
                 println!("{}", serde_json::to_string(&stats)?);

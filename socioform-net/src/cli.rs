@@ -32,6 +32,7 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
 
 /// Opens the Zenoh session the arguments describe, runs `f` on it until it
 /// returns, and closes the session (bounded: `close` can hang on a lossy link).
+/// `f` is handed the session, the keys, and `stop`'s future to end its run on.
 /// A stop asked for while the session is still opening (a client waiting for its
 /// router) ends it there with [`StoppedBeforeOpen`], which [`exit`] reports as a
 /// clean stop.
@@ -41,7 +42,7 @@ pub async fn with_session<T, F, Fut>(
     f: F,
 ) -> anyhow::Result<T>
 where
-    F: FnOnce(crate::Bus, socioform_wire::Keys) -> Fut,
+    F: FnOnce(crate::Bus, socioform_wire::Keys, crate::shutdown::Stopped) -> Fut,
     Fut: std::future::Future<Output = anyhow::Result<T>>,
 {
     let keys = zenoh.keys()?;
@@ -50,7 +51,7 @@ where
         _ = stop.wait() => return Err(StoppedBeforeOpen.into()),
         s = zenoh.open() => s?,
     };
-    let out = f(crate::Bus::new(session.clone()), keys).await;
+    let out = f(crate::Bus::new(session.clone()), keys, stop.wait()).await;
     let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
     out
 }

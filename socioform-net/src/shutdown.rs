@@ -13,6 +13,9 @@ use std::pin::Pin;
 
 use tokio::sync::watch;
 
+/// Resolves once a stop has been asked for ([`Shutdown::wait`]).
+pub type Stopped = Pin<Box<dyn Future<Output = ()> + Send + 'static>>;
+
 /// A stop asked for by SIGINT or SIGTERM, since [`listen`] was called. Clones see
 /// the same stop.
 #[derive(Clone, Debug)]
@@ -36,12 +39,12 @@ impl Shutdown {
     }
 
     /// Resolves once a stop has been asked for (at once if it already has been).
-    pub fn wait(&self) -> impl Future<Output = ()> + Send + 'static {
+    pub fn wait(&self) -> Stopped {
         let mut rx = self.0.clone();
-        async move {
+        Box::pin(async move {
             // An error means the listening task is gone with its runtime: stop too.
             let _ = rx.wait_for(|&stop| stop).await;
-        }
+        })
     }
 }
 

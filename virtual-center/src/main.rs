@@ -39,8 +39,8 @@ async fn main() -> ExitCode {
         rate_hz: cli.rate,
         wall_start_delay: cli.wall_start_delay,
     };
-    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys| {
-        virtual_center::run(bus, keys, scenario, opts, stop.wait())
+    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys, stopped| {
+        virtual_center::run(bus, keys, scenario, opts, stopped)
     })
     .await;
     socioform_net::cli::exit(result)

@@ -196,8 +196,8 @@ fn serve(a: RunArgs) -> Result<(), ExitCode> {
             .context("start the async runtime")?;
         let summary = rt.block_on(async {
             let stop = socioform_net::shutdown::listen();
-            socioform_net::cli::with_session(&a.zenoh, &stop, |bus, keys| {
-                run::run(bus, keys, pipeline, opts, stop.wait())
+            socioform_net::cli::with_session(&a.zenoh, &stop, |bus, keys, stopped| {
+                run::run(bus, keys, pipeline, opts, stopped)
             })
             .await
         })?;

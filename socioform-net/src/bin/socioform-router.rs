@@ -33,14 +33,14 @@ async fn main() -> ExitCode {
     }
     let id = cli.id.clone();
     let listen = cli.zenoh.listen.clone();
-    let stopped = stop.wait();
-    let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys| async move {
-        let _token = bus.alive(&keys.alive("router", &id)).await?;
-        tracing::info!(?listen, "router up");
-        stopped.await;
-        tracing::info!("router stopping");
-        Ok(())
-    })
-    .await;
+    let result =
+        socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys, stopped| async move {
+            let _token = bus.alive(&keys.alive("router", &id)).await?;
+            tracing::info!(?listen, "router up");
+            stopped.await;
+            tracing::info!("router stopping");
+            Ok(())
+        })
+        .await;
     socioform_net::cli::exit(result)
 }
