@@ -80,9 +80,9 @@ struct Said {
     /// Each process's Zenoh id, once its session is open.
     zids: Vec<Option<String>>,
     /// For each (from, to) pair, when the last two messages heard were put (the
-    /// sender's wall clock, nanoseconds since the epoch); the first message
+    /// sender's wall clock, `socioform_net::clock::wall_now`); the first message
     /// heard has no earlier one.
-    heard: HashMap<(usize, usize), (Option<u128>, u128)>,
+    heard: HashMap<(usize, usize), (Option<f64>, f64)>,
     /// For each process, the Zenoh ids of the peers it last said it links to.
     links: Vec<Vec<String>>,
     /// Lines on stdout that said nothing this test knows.
@@ -94,17 +94,14 @@ struct Said {
 #[derive(Clone, Copy)]
 struct Since {
     at: Instant,
-    wall: u128,
+    wall: f64,
 }
 
 impl Since {
     fn now() -> Since {
         Since {
             at: Instant::now(),
-            wall: std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos())
-                .unwrap_or(0),
+            wall: socioform_net::clock::wall_now(),
         }
     }
 }
@@ -118,7 +115,7 @@ fn read_said(i: usize, out: std::process::ChildStdout, said: &Mutex<Said>) {
         let heard = line
             .strip_prefix("heard ")
             .and_then(|h| h.split_once(' '))
-            .and_then(|(f, t)| Some((f.parse::<usize>().ok()?, t.parse::<u128>().ok()?)));
+            .and_then(|(f, t)| Some((f.parse::<usize>().ok()?, t.parse::<f64>().ok()?)));
         if let Some(zid) = line.strip_prefix("ready ") {
             s.zids[i] = Some(zid.to_string());
         } else if let Some((from, sent)) = heard {

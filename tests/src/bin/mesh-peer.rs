@@ -3,7 +3,7 @@
 //! `lab::port::mesh_endpoints`), which puts its index on every other process's
 //! key every 50 ms, each message stamped with the wall clock it was put at, and
 //! says on stdout, a line each, what it hears: `ready <zid>` once the session is
-//! open, `heard <index> <nanoseconds since the epoch>` for each message, and
+//! open, `heard <index> <wall clock, seconds since the epoch>` for each message, and
 //! `links <zid>,<zid>,…` whenever the set of peers it holds a link to changes.
 //! Its log (Zenoh's warnings among it) goes to stderr. It ends when its stdin
 //! closes.
@@ -59,10 +59,7 @@ async fn main() -> anyhow::Result<()> {
         tokio::select! {
             Some(from) = rx.recv() => println!("heard {from}"),
             _ = tick.tick() => {
-                let sent = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_nanos())
-                    .unwrap_or(0);
+                let sent = socioform_net::clock::wall_now();
                 for to in (0..cli.ports.len()).filter(|&to| to != cli.index) {
                     // A put that fails is said and tried again at the next tick.
                     if let Err(e) = session
