@@ -139,6 +139,10 @@ impl Peers {
     /// its session.
     fn start(ports: &[u16], together: usize) -> Peers {
         let n = ports.len();
+        assert!(
+            (1..=n).contains(&together),
+            "{together} processes to start together, of {n}"
+        );
         let said = Arc::new(Mutex::new(Said {
             zids: vec![None; n],
             links: vec![Vec::new(); n],
