@@ -75,6 +75,32 @@ pub fn process_count(localization: Localization, robots: usize, per_agent: u32) 
         + robots.div_ceil(per_agent.max(1) as usize)
 }
 
+/// Agent processes per core that one `lab up` mesh of peers is known to carry
+/// (every process links to every other). Measured on 2 cores with `hall-100.toml`
+/// (`--localization truth --time-scale 4`): 10 agent processes ran it at 3.2–3.6×
+/// real time, 100/100 goals in 264 s simulated; 25 at 2.5×, robots degraded and
+/// holding on late neighbours' states and references, 100/100 goals in 346 s; 50
+/// at 1.1×, 98/100 goals; 100 never got going.
+pub const AGENTS_PER_CORE: usize = 5;
+
+/// A warning when a run would start more agent processes than `cores` carry in one
+/// mesh ([`AGENTS_PER_CORE`]), naming the `--robots-per-agent` that brings their
+/// count down to that; `None` when the count is within it.
+pub fn crowded(robots: usize, per_agent: u32, cores: usize) -> Option<String> {
+    let agents = robots.div_ceil(per_agent.max(1) as usize);
+    let limit = AGENTS_PER_CORE * cores.max(1);
+    if agents <= limit {
+        return None;
+    }
+    let k = robots.div_ceil(limit);
+    Some(format!(
+        "{agents} agent processes on {cores} cores: a mesh of peers this large may \
+         never get going here (each process links to every other); \
+         --robots-per-agent {k} starts {} instead",
+        robots.div_ceil(k)
+    ))
+}
+
 /// Ids as `agent --ids` takes them, runs of consecutive ids as ranges: `1-4,7,9-10`.
 fn id_list(ids: &[u32]) -> String {
     let mut parts: Vec<String> = Vec::new();
@@ -191,6 +217,30 @@ mod tests {
             agent: "/b/agent".into(),
             vlm_server: vision.then(|| "/b/vlm-server".into()),
         }
+    }
+
+    #[test]
+    fn a_mesh_too_large_for_the_cores_is_warned_of_with_a_grouping_that_fits() {
+        // 5 agent processes per core.
+        assert_eq!(crowded(4, 1, 2), None);
+        assert_eq!(crowded(10, 1, 2), None);
+        assert_eq!(crowded(100, 10, 2), None);
+        assert_eq!(
+            crowded(100, 1, 2).as_deref(),
+            Some(
+                "100 agent processes on 2 cores: a mesh of peers this large may never get \
+                 going here (each process links to every other); --robots-per-agent 10 \
+                 starts 10 instead"
+            )
+        );
+        // 25 robots, 3 per process: 9 processes, the fewest robots per process
+        // that stays within 10.
+        let w = crowded(25, 2, 2).expect("13 agent processes on 2 cores");
+        assert!(w.starts_with("13 agent processes on 2 cores"), "{w}");
+        assert!(w.ends_with("--robots-per-agent 3 starts 9 instead"), "{w}");
+        // No core count known: one core.
+        assert!(crowded(6, 1, 0).is_some());
+        assert_eq!(crowded(5, 1, 0), None);
     }
 
     #[test]

@@ -45,6 +45,10 @@ pub fn up(args: UpArgs) -> ExitCode {
         }
     };
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if let Some(w) = plan::crowded(ids.len(), args.robots_per_agent, cores) {
+        say(&format!("warning: {w}"));
+    }
 
     let bin_dir = match args.bin_dir.clone().map_or_else(plan::default_bin_dir, Ok) {
         Ok(d) => d,
