@@ -113,7 +113,8 @@ pub struct UpArgs {
 
     /// Robots hosted by each agent process, in the scenario's order (`agent --ids`).
     /// 1 (the default) is one process per robot; a big scenario on a small machine
-    /// wants more, e.g. 100 for hall-100.toml on 2 cores (one process for all)
+    /// wants more, e.g. 10 or 100 for hall-100.toml on 2 cores. lab warns when it
+    /// would start more than 5 agent processes per core
     #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub robots_per_agent: u32,
 
