@@ -121,16 +121,19 @@ impl RecordingWriter {
         RecordError::Mcap(self.path.display().to_string(), e)
     }
 
+    /// The channel of `topic`, added on first use with the JSON Schema `schema`
+    /// builds: only then, since a recording writes thousands of messages a second
+    /// on channels it already has.
     fn channel(
         &mut self,
         topic: &str,
         schema_name: &str,
-        schema: &Value,
+        schema: impl FnOnce() -> Value,
     ) -> Result<u16, RecordError> {
         if let Some(c) = self.channels.get(topic) {
             return Ok(c.0);
         }
-        let text = schema.to_string();
+        let text = schema().to_string();
         let mcap = self.mcap.as_mut().ok_or(RecordError::Finished)?;
         let schema_id = match self.schemas.get(schema_name) {
             Some(&id) => id,
@@ -195,7 +198,7 @@ impl RecordingWriter {
             self.refused += 1;
             return Ok(false);
         };
-        let id = self.channel(key, group.schema_name(), &schema::of_group(group))?;
+        let id = self.channel(key, group.schema_name(), || schema::of_group(group))?;
         self.write_raw(key, id, crate::stamp_ns(stamp), payload)?;
         Ok(true)
     }
@@ -212,8 +215,8 @@ impl RecordingWriter {
     /// Writes one scene update on [`crate::scene_topic`].
     pub fn write_scene(&mut self, scene: &crate::scene::Scene) -> Result<(), RecordError> {
         let topic = crate::scene_topic(&self.namespace);
-        let id = self.channel(&topic, "foxglove.SceneUpdate", &schema::scene_update())?;
-        let data = crate::scene::scene_update(scene).to_string();
+        let id = self.channel(&topic, "foxglove.SceneUpdate", schema::scene_update)?;
+        let data = crate::scene::scene_update_json(scene);
         self.write_raw(&topic, id, crate::stamp_ns(scene.stamp), data.as_bytes())
     }
 
@@ -226,11 +229,7 @@ impl RecordingWriter {
         format: crate::image::ImageFormat,
         data: &[u8],
     ) -> Result<(), RecordError> {
-        let id = self.channel(
-            topic,
-            "foxglove.CompressedImage",
-            &schema::compressed_image(),
-        )?;
+        let id = self.channel(topic, "foxglove.CompressedImage", schema::compressed_image)?;
         let m = crate::image::compressed_image(stamp, frame_id, format, data).to_string();
         self.write_raw(topic, id, crate::stamp_ns(stamp), m.as_bytes())
     }
@@ -253,7 +252,7 @@ impl RecordingWriter {
                 len: pixels.len(),
             });
         }
-        let id = self.channel(topic, "foxglove.RawImage", &schema::raw_image())?;
+        let id = self.channel(topic, "foxglove.RawImage", schema::raw_image)?;
         let m = crate::image::raw_image_mono8(stamp, frame_id, width, height, pixels).to_string();
         self.write_raw(topic, id, crate::stamp_ns(stamp), m.as_bytes())
     }
