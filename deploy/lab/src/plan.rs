@@ -77,10 +77,12 @@ pub fn process_count(localization: Localization, robots: usize, per_agent: u32) 
 
 /// Agent processes per core that one `lab up` mesh of peers is known to carry
 /// (every process links to every other). Measured on 2 cores with `hall-100.toml`
-/// (`--localization truth --time-scale 4`): 10 agent processes ran it at 3.2–3.6×
-/// real time, 100/100 goals in 264 s simulated; 25 at 2.5×, robots degraded and
+/// (`--localization truth --time-scale 4`, before the recording's scene was typed,
+/// which now lets 10 keep 4×): 10 agent processes ran it at 3.1× real time,
+/// 100/100 goals in 264 s simulated; 25 at 2.5×, robots degraded and
 /// holding on late neighbours' states and references, 100/100 goals in 346 s; 50
-/// at 1.1×, 98/100 goals; 100 never got going.
+/// at 1.3×, 4 of them not ready when sim-world's wait ended, 98/100 goals; 100
+/// never got going.
 pub const AGENTS_PER_CORE: usize = 5;
 
 /// A warning when a run would start more agent processes than `cores` carry in one
