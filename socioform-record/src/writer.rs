@@ -18,6 +18,10 @@ use crate::{schema, RecordError};
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 /// A chunk is also closed once it holds this many bytes.
 pub const CHUNK_BYTES: u64 = 1 << 20;
+/// Chunks are compressed with zstd at this level, in the thread that writes (no
+/// compression workers to compete with the lab's processes for the cores): the
+/// JSON of a run, its scene above all, shrinks several times over at little cost.
+pub const COMPRESSION_LEVEL: u32 = 1;
 /// The MCAP profile written in the header: no ROS profile, JSON messages.
 pub const PROFILE: &str = "";
 /// The name of the metadata record that describes the run.
@@ -65,7 +69,9 @@ impl RecordingWriter {
         let io = |e: std::io::Error| RecordError::Io(path.display().to_string(), e);
         let file = File::create(path).map_err(io)?;
         let opts = mcap::WriteOptions::new()
-            .compression(None)
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(COMPRESSION_LEVEL)
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_BYTES))
             .profile(PROFILE)
             .library(concat!("socioform-record ", env!("CARGO_PKG_VERSION")));
@@ -375,6 +381,27 @@ mod tests {
             .iter()
             .all(|m| m.schema_name == "socioform.Truth"));
         assert_eq!(r.messages[3].log_time, 100_000_000);
+    }
+
+    #[test]
+    fn chunks_are_compressed() {
+        let path = scratch("compressed");
+        let keys = Keys::new("lab").expect("ns");
+        let mut w = RecordingWriter::create(&path, "lab", &BTreeMap::new()).expect("create");
+        let mut payload_bytes = 0;
+        for k in 0..2000u32 {
+            let id = 1 + k % 4;
+            let m = truth(f64::from(k) * 0.1, id);
+            payload_bytes += socioform_wire::encode(&m).len();
+            w.write_message(&keys.sim_truth(id), &m).expect("write");
+        }
+        w.finish().expect("finish");
+        let size = std::fs::metadata(&path).expect("meta").len() as usize;
+        assert!(
+            size * 3 < payload_bytes,
+            "{size} bytes on disk for {payload_bytes} bytes of payloads"
+        );
+        assert_eq!(crate::read(&path).expect("read").messages.len(), 2000);
     }
 
     #[test]
