@@ -235,20 +235,22 @@ fn rgba(r: f64, g: f64, b: f64, a: f64) -> Color {
     Color { r, g, b, a }
 }
 
-/// The same palette as the plots (matplotlib's tab10 without grey).
+/// The robots' colours: the same palette as the plots (matplotlib's tab10
+/// without grey).
+const PALETTE: [(u8, u8, u8); 9] = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (188, 189, 34),
+    (23, 190, 207),
+];
+
 fn robot_color(i: usize, a: f64) -> Color {
-    const P: [(u8, u8, u8); 9] = [
-        (31, 119, 180),
-        (255, 127, 14),
-        (44, 160, 44),
-        (214, 39, 40),
-        (148, 103, 189),
-        (140, 86, 75),
-        (227, 119, 194),
-        (188, 189, 34),
-        (23, 190, 207),
-    ];
-    let (r, g, b) = P[i % P.len()];
+    let (r, g, b) = PALETTE[i % PALETTE.len()];
     rgba(
         f64::from(r) / 255.0,
         f64::from(g) / 255.0,
@@ -419,19 +421,19 @@ pub fn scene_update_json(s: &Scene) -> String {
     serde_json::to_string(&update(s)).expect("a scene serializes: every map key is a string")
 }
 
-/// The `foxglove.SceneUpdate` message of one instant.
-pub fn scene_update(s: &Scene) -> Value {
-    serde_json::to_value(update(s)).expect("a scene serializes: every map key is a string")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// The recorded text, read back.
+    fn scene_update(s: &Scene) -> Value {
+        serde_json::from_str(&scene_update_json(s)).expect("the scene is JSON")
+    }
+
     /// The scene as it was first written, one `json!` tree per part: the typed
     /// message must be the same JSON.
     mod reference {
-        use super::super::{Scene, SceneObstacle, BODY_H, OBSTACLE_H};
+        use super::super::{Scene, SceneObstacle, BODY_H, OBSTACLE_H, PALETTE};
         use serde_json::{json, Value};
 
         fn time(stamp: f64) -> Value {
@@ -448,20 +450,8 @@ mod tests {
         fn rgba(r: f64, g: f64, b: f64, a: f64) -> Value {
             json!({"r": r, "g": g, "b": b, "a": a})
         }
-        /// The same palette as the plots (matplotlib's tab10 without grey).
         fn robot_color(i: usize, a: f64) -> Value {
-            const P: [(u8, u8, u8); 9] = [
-                (31, 119, 180),
-                (255, 127, 14),
-                (44, 160, 44),
-                (214, 39, 40),
-                (148, 103, 189),
-                (140, 86, 75),
-                (227, 119, 194),
-                (188, 189, 34),
-                (23, 190, 207),
-            ];
-            let (r, g, b) = P[i % P.len()];
+            let (r, g, b) = PALETTE[i % PALETTE.len()];
             rgba(
                 f64::from(r) / 255.0,
                 f64::from(g) / 255.0,
@@ -632,10 +622,7 @@ mod tests {
                 },
             ],
         };
-        let want = reference::scene_update(&s);
-        assert_eq!(scene_update(&s), want);
-        let text: Value = serde_json::from_str(&scene_update_json(&s)).expect("json");
-        assert_eq!(text, want);
+        assert_eq!(scene_update(&s), reference::scene_update(&s));
         // An empty scene too.
         assert_eq!(
             scene_update(&Scene::default()),
