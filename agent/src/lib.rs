@@ -65,6 +65,49 @@ pub struct World {
     pub walls: Vec<Obstacle>,
 }
 
+/// The robots of a [`World`] as each robot's scan of the others reads them: one
+/// array sorted by id, every pose with the plan of its robot's last state, laid
+/// out once for all the decisions of one batch. A robot's scan then reads it in
+/// order instead of walking the pose map and looking each state up: at 100
+/// robots in one agent, 100 × 100 entries per batch, which the map's walk made
+/// the largest part of the batch's decisions.
+#[derive(Debug, Default)]
+pub struct Crowd {
+    members: Vec<Member>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Member {
+    id: u32,
+    stamp: f64,
+    position: Vec2,
+    velocity: Vec2,
+    /// The plan (ṙ^d) its robot's last state published, and that state's stamp.
+    plan: Option<(Vec2, f64)>,
+}
+
+impl Crowd {
+    /// The robots `world` holds a pose of, as they are now.
+    pub fn of(world: &World) -> Crowd {
+        let mut members: Vec<Member> = world
+            .poses
+            .iter()
+            .map(|(&id, q)| Member {
+                id,
+                stamp: q.stamp,
+                position: Vec2::new(q.x, q.y),
+                velocity: Vec2::new(q.vx, q.vy),
+                plan: world
+                    .states
+                    .get(&id)
+                    .map(|s| (Vec2::new(s.ix, s.iy), s.stamp)),
+            })
+            .collect();
+        members.sort_unstable_by_key(|m| m.id);
+        Crowd { members }
+    }
+}
+
 /// One hosted robot.
 #[derive(Debug, Clone)]
 pub struct Robot {
@@ -131,7 +174,7 @@ impl Robot {
     pub fn avoided(
         &self,
         p: &Params,
-        world: &World,
+        crowd: &Crowd,
         own: Vec2,
         stamp: f64,
         t: &Timeouts,
@@ -139,32 +182,37 @@ impl Robot {
         let speed = p.max_speed();
         let range = p.interaction_radius();
         let mut others = Vec::new();
-        for (&j, q) in &world.poses {
-            if j == self.id {
+        for m in &crowd.members {
+            if m.id == self.id {
                 continue;
             }
-            let age = (stamp - q.stamp).max(0.0);
+            let age = (stamp - m.stamp).max(0.0);
             if age > t.other_pose_forget {
                 continue;
             }
             let inflation = if age > t.other_pose { age * speed } else { 0.0 };
-            let position = Vec2::new(q.x, q.y);
-            if (position - own).norm() - inflation > range {
+            let offset = m.position - own;
+            // Most robots are far: left out on the squared distance, with a
+            // margin far above its rounding, before the exact test below.
+            let reach = range + inflation;
+            if offset.norm_squared() > reach * reach * (1.0 + 1e-9) {
                 continue;
             }
-            let v = Vec2::new(q.vx, q.vy);
-            let intent = match world.states.get(&j) {
-                Some(s)
-                    if self.neighbours.iter().any(|&(k, _)| k == j)
-                        && (stamp - s.stamp).abs() <= t.neighbour =>
+            if offset.norm() - inflation > range {
+                continue;
+            }
+            let intent = match m.plan {
+                Some((plan, state_stamp))
+                    if self.neighbours.iter().any(|&(k, _)| k == m.id)
+                        && (stamp - state_stamp).abs() <= t.neighbour =>
                 {
-                    Vec2::new(s.ix, s.iy)
+                    plan
                 }
-                _ => v,
+                _ => m.velocity,
             };
             others.push(OtherRobot {
-                position,
-                velocity: v,
+                position: m.position,
+                velocity: m.velocity,
                 intent,
                 inflation,
             });
@@ -178,6 +226,22 @@ impl Robot {
         &mut self,
         p: &Params,
         world: &World,
+        own: &RobotPose,
+        now: f64,
+        t: &Timeouts,
+        dropped: u64,
+    ) -> Decision {
+        self.decide_among(p, world, &Crowd::of(world), own, now, t, dropped)
+    }
+
+    /// [`Robot::decide`] with the world's robots already laid out in `crowd`
+    /// ([`Crowd::of`] the same `world`), as for every robot of one batch.
+    #[allow(clippy::too_many_arguments)]
+    pub fn decide_among(
+        &mut self,
+        p: &Params,
+        world: &World,
+        crowd: &Crowd,
         own: &RobotPose,
         now: f64,
         t: &Timeouts,
@@ -222,7 +286,7 @@ impl Robot {
         if heard.len() < self.neighbours.len() && mode == "tracking" {
             mode = "degraded";
         }
-        let others = self.avoided(p, world, Vec2::new(own.x, own.y), stamp, t);
+        let others = self.avoided(p, crowd, Vec2::new(own.x, own.y), stamp, t);
         let obstacles: Vec<Obstacle> = world
             .walls
             .iter()
@@ -585,6 +649,7 @@ impl Core {
         }
         let mut decisions = Vec::with_capacity(due.len());
         let dropped = self.drops.total();
+        let crowd = Crowd::of(&self.world);
         for id in due {
             let (Some(r), Some(m)) = (self.robots.get_mut(&id), self.world.poses.get(&id)) else {
                 continue;
@@ -602,7 +667,15 @@ impl Core {
             } else {
                 socioform_net::clock::wall_now()
             };
-            let d = r.decide(&self.params, &self.world, m, now, &self.timeouts, dropped);
+            let d = r.decide_among(
+                &self.params,
+                &self.world,
+                &crowd,
+                m,
+                now,
+                &self.timeouts,
+                dropped,
+            );
             log_mode(&mut self.logged, &d);
             tracing::trace!(robot = id, stamp = m.stamp, cmd = ?(d.cmd.step_x, d.cmd.step_y, d.cmd.step_theta), error = ?(d.state.ex, d.state.ey), "decided");
             decisions.push(d);
@@ -1429,11 +1502,11 @@ mod tests {
         let mut world = World::default();
         world.poses.insert(3, pose(3, 10.0, 2.0, 0.0));
         let near = Vec2::new(1.5, 0.0);
-        let fresh = r.avoided(&p, &world, near, 10.0 + t.other_pose * 0.5, &t);
+        let fresh = r.avoided(&p, &Crowd::of(&world), near, 10.0 + t.other_pose * 0.5, &t);
         assert_eq!(fresh.len(), 1);
         assert_eq!(fresh[0].inflation, 0.0);
         let age = t.other_pose + 1.0;
-        let stale = r.avoided(&p, &world, near, 10.0 + age, &t);
+        let stale = r.avoided(&p, &Crowd::of(&world), near, 10.0 + age, &t);
         assert_eq!(stale.len(), 1);
         assert_eq!(
             stale[0].position,
@@ -1444,7 +1517,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         for k in 0..200 {
             let a = k as f64 * 0.05;
-            for o in r.avoided(&p, &world, near, 10.0 + a, &t) {
+            for o in r.avoided(&p, &Crowd::of(&world), near, 10.0 + a, &t) {
                 worst = worst.max(o.inflation);
             }
         }
@@ -1453,11 +1526,119 @@ mod tests {
             "{worst}"
         );
         assert!(r
-            .avoided(&p, &world, near, 10.0 + t.other_pose_forget + 0.01, &t)
+            .avoided(
+                &p,
+                &Crowd::of(&world),
+                near,
+                10.0 + t.other_pose_forget + 0.01,
+                &t
+            )
             .is_empty());
         // Beyond the interaction radius (and its inflation) it is left out.
         let far = Vec2::new(2.0 + p.interaction_radius() + 0.01, 0.0);
-        assert!(r.avoided(&p, &world, far, 10.0, &t).is_empty());
+        assert!(r.avoided(&p, &Crowd::of(&world), far, 10.0, &t).is_empty());
+    }
+
+    /// The scan of the pose map that `Crowd` replaced, kept as the reference.
+    fn avoided_by_the_pose_map(
+        r: &Robot,
+        p: &Params,
+        world: &World,
+        own: Vec2,
+        stamp: f64,
+        t: &Timeouts,
+    ) -> Vec<OtherRobot> {
+        let (speed, range) = (p.max_speed(), p.interaction_radius());
+        let mut others = Vec::new();
+        for (&j, q) in &world.poses {
+            if j == r.id {
+                continue;
+            }
+            let age = (stamp - q.stamp).max(0.0);
+            if age > t.other_pose_forget {
+                continue;
+            }
+            let inflation = if age > t.other_pose { age * speed } else { 0.0 };
+            let position = Vec2::new(q.x, q.y);
+            if (position - own).norm() - inflation > range {
+                continue;
+            }
+            let v = Vec2::new(q.vx, q.vy);
+            let intent = match world.states.get(&j) {
+                Some(s)
+                    if r.neighbours.iter().any(|&(k, _)| k == j)
+                        && (stamp - s.stamp).abs() <= t.neighbour =>
+                {
+                    Vec2::new(s.ix, s.iy)
+                }
+                _ => v,
+            };
+            others.push(OtherRobot {
+                position,
+                velocity: v,
+                intent,
+                inflation,
+            });
+        }
+        others
+    }
+
+    #[test]
+    fn the_crowd_keeps_what_the_pose_map_kept() {
+        use socioform_core::rng::SplitMix;
+        let p = Params::paper();
+        let t = Timeouts::default();
+        let range = p.interaction_radius();
+        let mut rng = SplitMix::new(7);
+        let mut u = move |lo: f64, hi: f64| lo + (hi - lo) * rng.next_f64();
+        let key = |o: &OtherRobot| (o.position.x, o.position.y);
+        let mut kept_total = 0;
+        for world_no in 0..300 {
+            let mut r = robot();
+            r.neighbours = (2..12).map(|j| (j, 1.0)).collect();
+            let mut world = World::default();
+            let own = Vec2::new(u(-5.0, 5.0), u(-5.0, 5.0));
+            let stamp = 100.0;
+            for id in 1..=120u32 {
+                // Ages across fresh, stale (inflated) and forgotten; some
+                // robots exactly at the edge of their reach.
+                let age = match id % 4 {
+                    0 => u(0.0, t.other_pose),
+                    1 => u(t.other_pose, t.other_pose_forget),
+                    2 => u(0.0, t.other_pose_forget * 1.2),
+                    _ => 0.0,
+                };
+                let inflation = if age > t.other_pose {
+                    age * p.max_speed()
+                } else {
+                    0.0
+                };
+                let at = if id % 10 == 0 {
+                    let a = u(0.0, std::f64::consts::TAU);
+                    own + Vec2::new(a.cos(), a.sin()) * (range + inflation)
+                } else {
+                    own + Vec2::new(u(-2.0 * range, 2.0 * range), u(-2.0 * range, 2.0 * range))
+                };
+                let mut q = pose(id, stamp - age, at.x, at.y);
+                q.vx = u(-0.1, 0.1);
+                q.vy = u(-0.1, 0.1);
+                world.poses.insert(id, q);
+                if id % 3 != 0 {
+                    let mut s = state(id, stamp - u(0.0, 2.0 * t.neighbour));
+                    s.ix = u(-0.1, 0.1);
+                    s.iy = u(-0.1, 0.1);
+                    world.states.insert(id, s);
+                }
+            }
+            let mut want = avoided_by_the_pose_map(&r, &p, &world, own, stamp, &t);
+            let mut got = r.avoided(&p, &Crowd::of(&world), own, stamp, &t);
+            want.sort_by(|a, b| key(a).partial_cmp(&key(b)).unwrap());
+            got.sort_by(|a, b| key(a).partial_cmp(&key(b)).unwrap());
+            assert_eq!(got, want, "world {world_no}");
+            kept_total += got.len();
+        }
+        // The worlds put robots both in and out of reach.
+        assert!(kept_total > 300 && kept_total < 300 * 100, "{kept_total}");
     }
 
     #[test]
