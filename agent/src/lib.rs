@@ -768,6 +768,8 @@ impl Core {
             self.clock.now()
         };
         let dropped = self.drops.total();
+        // Deciding changes no pose or state: one crowd serves every stale robot.
+        let crowd = Crowd::of(&self.world);
         let stale: Vec<u32> = self
             .robots
             .values()
@@ -789,7 +791,15 @@ impl Core {
             let (Some(r), Some(own)) = (self.robots.get_mut(&id), self.world.poses.get(&id)) else {
                 continue;
             };
-            let d = r.decide(&self.params, &self.world, own, now, &self.timeouts, dropped);
+            let d = r.decide_among(
+                &self.params,
+                &self.world,
+                &crowd,
+                own,
+                now,
+                &self.timeouts,
+                dropped,
+            );
             log_mode(&mut self.logged, &d);
             if let Some((cmd, state)) = out.robots.get(&id) {
                 out.bus.send_now(cmd, &d.cmd)?;
