@@ -259,23 +259,29 @@ fn robot_color(i: usize, a: f64) -> Color {
     )
 }
 
-fn ring(x: f64, y: f64, r: f64, n: usize) -> Vec<Vec3> {
+/// A circle of radius `r` around the origin of its line's pose, `n` points on
+/// the floor. The points are the same for every thing of that radius at every
+/// instant, and the line's pose puts the circle in place: so the recorded text
+/// of a ring repeats byte for byte, which the recording's compression takes
+/// almost for nothing (a hundred robots' rings are most of a scene's bytes).
+fn ring(r: f64, n: usize) -> Vec<Vec3> {
     (0..n)
         .map(|k| {
             let a = std::f64::consts::TAU * k as f64 / n as f64;
             Vec3 {
-                x: x + r * a.cos(),
-                y: y + r * a.sin(),
+                x: r * a.cos(),
+                y: r * a.sin(),
                 z: 0.01,
             }
         })
         .collect()
 }
 
-fn loop_line(points: Vec<Vec3>, thickness: f64, color: Color) -> Line {
+/// A closed line through `points`, placed at (x, y) on the floor.
+fn loop_line(x: f64, y: f64, points: Vec<Vec3>, thickness: f64, color: Color) -> Line {
     Line {
         kind: 1,
-        pose: at(0.0, 0.0, 0.0, 0.0),
+        pose: at(x, y, 0.0, 0.0),
         thickness,
         scale_invariant: false,
         points,
@@ -289,6 +295,7 @@ fn update(s: &Scene) -> SceneUpdate {
     let mut entities = Vec::with_capacity(
         s.robots.len() + s.obstacles.len() + s.references.len() + s.centers.len(),
     );
+    let safety_ring = ring(s.safety_radius, 48);
     for (i, r) in s.robots.iter().enumerate() {
         let mut e = Entity::new(format!("robot/{}", r.id), s.stamp);
         e.cylinders.push(Cylinder {
@@ -311,7 +318,9 @@ fn update(s: &Scene) -> SceneUpdate {
             color: rgba(0.1, 0.1, 0.1, 1.0),
         });
         e.lines.push(loop_line(
-            ring(r.x, r.y, s.safety_radius, 48),
+            r.x,
+            r.y,
+            safety_ring.clone(),
             0.015,
             robot_color(i, 0.6),
         ));
@@ -341,7 +350,9 @@ fn update(s: &Scene) -> SceneUpdate {
                     color: rgba(0.45, 0.45, 0.45, 1.0),
                 });
                 e.lines.push(loop_line(
-                    ring(x, y, radius + s.obstacle_safe_distance, 64),
+                    x,
+                    y,
+                    ring(radius + s.obstacle_safe_distance, 64),
                     0.01,
                     rgba(0.3, 0.3, 0.3, 0.7),
                 ));
@@ -479,18 +490,18 @@ mod tests {
             e
         }
 
-        fn ring(x: f64, y: f64, r: f64, n: usize) -> Value {
+        fn ring(r: f64, n: usize) -> Value {
             let pts: Vec<Value> = (0..n)
                 .map(|k| {
                     let a = std::f64::consts::TAU * k as f64 / n as f64;
-                    json!({"x": x + r * a.cos(), "y": y + r * a.sin(), "z": 0.01})
+                    json!({"x": r * a.cos(), "y": r * a.sin(), "z": 0.01})
                 })
                 .collect();
             Value::Array(pts)
         }
 
-        fn loop_line(points: Value, thickness: f64, color: Value) -> Value {
-            json!({"type": 1, "pose": at(0.0, 0.0, 0.0, 0.0), "thickness": thickness,
+        fn loop_line(x: f64, y: f64, points: Value, thickness: f64, color: Value) -> Value {
+            json!({"type": 1, "pose": at(x, y, 0.0, 0.0), "thickness": thickness,
                 "scale_invariant": false, "points": points, "color": color, "colors": [], "indices": []})
         }
 
@@ -510,7 +521,7 @@ mod tests {
                             "pose": at(r.x, r.y, BODY_H + 0.02, r.theta),
                             "shaft_length": 0.25, "shaft_diameter": 0.04,
                             "head_length": 0.1, "head_diameter": 0.09, "color": rgba(0.1, 0.1, 0.1, 1.0)}],
-                        "lines": [loop_line(ring(r.x, r.y, s.safety_radius, 48), 0.015, robot_color(i, 0.6))],
+                        "lines": [loop_line(r.x, r.y, ring(s.safety_radius, 48), 0.015, robot_color(i, 0.6))],
                         "texts": [{
                             "pose": at(r.x, r.y, BODY_H + 0.25, 0.0), "billboard": true,
                             "font_size": 14.0, "scale_invariant": true,
@@ -528,7 +539,7 @@ mod tests {
                                 "pose": at(x, y, OBSTACLE_H / 2.0, 0.0),
                                 "size": {"x": 2.0 * radius, "y": 2.0 * radius, "z": OBSTACLE_H},
                                 "bottom_scale": 1.0, "top_scale": 1.0, "color": rgba(0.45, 0.45, 0.45, 1.0)}],
-                            "lines": [loop_line(ring(x, y, radius + s.obstacle_safe_distance, 64),
+                            "lines": [loop_line(x, y, ring(radius + s.obstacle_safe_distance, 64),
                                 0.01, rgba(0.3, 0.3, 0.3, 0.7))],
                         }),
                     )),
@@ -684,5 +695,58 @@ mod tests {
             .as_f64()
             .expect("w");
         assert!((w - (0.25f64).cos()).abs() < 1e-12);
+        // Each ring, its points taken through its line's pose, is the safety
+        // circle around its robot or obstacle.
+        for (entity, (cx, cy), r, n) in
+            [(&e[0], (1.0, 2.0), 0.35, 48), (&e[1], (2.0, 0.6), 0.7, 64)]
+        {
+            let line = &entity["lines"][0];
+            assert_eq!(line["type"], 1);
+            let (px, py) = (
+                line["pose"]["position"]["x"].as_f64().expect("x"),
+                line["pose"]["position"]["y"].as_f64().expect("y"),
+            );
+            assert_eq!(line["pose"]["orientation"]["w"], 1.0);
+            let points = line["points"].as_array().expect("points");
+            assert_eq!(points.len(), n);
+            for q in points {
+                let (x, y) = (
+                    px + q["x"].as_f64().expect("x"),
+                    py + q["y"].as_f64().expect("y"),
+                );
+                assert!(((x - cx).hypot(y - cy) - r).abs() < 1e-12, "{x} {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_robot_ring_is_the_same_text() {
+        let s = Scene {
+            stamp: 3.0,
+            body_radius: 0.2,
+            safety_radius: 0.35,
+            robots: vec![
+                SceneRobot {
+                    id: 1,
+                    x: 1.0,
+                    y: 2.0,
+                    theta: 0.5,
+                },
+                SceneRobot {
+                    id: 2,
+                    x: -7.25,
+                    y: 0.125,
+                    theta: -2.0,
+                },
+            ],
+            ..Scene::default()
+        };
+        let v = scene_update(&s);
+        let points = |k: usize| v["entities"][k]["lines"][0]["points"].to_string();
+        assert_eq!(points(0), points(1));
+        assert_ne!(
+            v["entities"][0]["lines"][0]["pose"],
+            v["entities"][1]["lines"][0]["pose"]
+        );
     }
 }
