@@ -70,10 +70,12 @@ pub struct World {
 /// out once for all the decisions of one batch. A robot's scan then reads it in
 /// order instead of walking the pose map and looking each state up: at 100
 /// robots in one agent, 100 × 100 entries per batch, which the map's walk made
-/// the largest part of the batch's decisions.
+/// the largest part of the batch's decisions. The obstacles, walls and round
+/// ones, are gathered once with them.
 #[derive(Debug, Default)]
 pub struct Crowd {
     members: Vec<Member>,
+    obstacles: Vec<Obstacle>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -104,7 +106,13 @@ impl Crowd {
             })
             .collect();
         members.sort_unstable_by_key(|m| m.id);
-        Crowd { members }
+        let obstacles = world
+            .walls
+            .iter()
+            .chain(world.obstacles.values())
+            .copied()
+            .collect();
+        Crowd { members, obstacles }
     }
 }
 
@@ -234,8 +242,8 @@ impl Robot {
         self.decide_among(p, world, &Crowd::of(world), own, now, t, dropped)
     }
 
-    /// [`Robot::decide`] with the world's robots already laid out in `crowd`
-    /// ([`Crowd::of`] the same `world`), as for every robot of one batch.
+    /// [`Robot::decide`] with the world's robots and obstacles already laid out
+    /// in `crowd` ([`Crowd::of`] the same `world`), as for every robot of one batch.
     #[allow(clippy::too_many_arguments)]
     pub fn decide_among(
         &mut self,
@@ -287,12 +295,6 @@ impl Robot {
             mode = "degraded";
         }
         let others = self.avoided(p, crowd, Vec2::new(own.x, own.y), stamp, t);
-        let obstacles: Vec<Obstacle> = world
-            .walls
-            .iter()
-            .chain(world.obstacles.values())
-            .copied()
-            .collect();
         let (out, mode) = match reference {
             Some(reference) if fresh_own => {
                 let out = control::step(
@@ -302,7 +304,7 @@ impl Robot {
                         reference,
                         neighbours: &neighbours,
                         others: &others,
-                        obstacles: &obstacles,
+                        obstacles: &crowd.obstacles,
                     },
                 );
                 (Some(out), mode)
@@ -532,7 +534,9 @@ impl Core {
         // stamp before the simulation clock was heard) gives way to any newer one.
         let now = self.clock.now();
         let future = |stamp: f64| stamp > now + FUTURE_TOLERANCE;
+        // The hosted robots to decide, in the order their poses came, each once.
         let mut due: Vec<u32> = Vec::new();
+        let mut is_due: HashSet<u32> = HashSet::new();
         let mut wanted = None;
         for event in batch {
             let stamp = match &event {
@@ -641,7 +645,7 @@ impl Core {
                         continue;
                     }
                     self.world.poses.insert(id, m);
-                    if self.robots.contains_key(&id) && !due.contains(&id) {
+                    if self.robots.contains_key(&id) && is_due.insert(id) {
                         due.push(id);
                     }
                 }
@@ -768,8 +772,6 @@ impl Core {
             self.clock.now()
         };
         let dropped = self.drops.total();
-        // Deciding changes no pose or state: one crowd serves every stale robot.
-        let crowd = Crowd::of(&self.world);
         let stale: Vec<u32> = self
             .robots
             .values()
@@ -783,6 +785,11 @@ impl Core {
             })
             .map(|r| r.id)
             .collect();
+        if stale.is_empty() {
+            return Ok(());
+        }
+        // Deciding changes no pose or state: one crowd serves every stale robot.
+        let crowd = Crowd::of(&self.world);
         for id in stale {
             // What waits goes first, so that nothing on a per-robot key is put
             // after a newer message of the same robot.
