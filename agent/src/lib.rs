@@ -651,6 +651,13 @@ impl Core {
                 }
             }
         }
+        if due.is_empty() {
+            // A reference, a state, an obstacle: nothing to decide, no crowd.
+            return Taken {
+                decisions: Vec::new(),
+                wanted,
+            };
+        }
         let mut decisions = Vec::with_capacity(due.len());
         let dropped = self.drops.total();
         let crowd = Crowd::of(&self.world);
