@@ -112,11 +112,12 @@ pub struct UpArgs {
     pub cfg: Vec<String>,
 
     /// Robots hosted by each agent process, in the scenario's order (`agent --ids`).
-    /// 1 (the default) is one process per robot; a big scenario on a small machine
-    /// wants more, e.g. 10 or 100 for hall-100.toml on 2 cores. lab warns when it
-    /// would start more than 5 agent processes per core
-    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
-    pub robots_per_agent: u32,
+    /// 1 is one process per robot. [default: 1 while that is at most 5 agent
+    /// processes per core; beyond, the fewest robots per process that keeps within
+    /// it, e.g. 10 for hall-100.toml on 2 cores]. Given, it is what lab starts, with
+    /// a warning beyond 5 agent processes per core
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u32).range(1..))]
+    pub robots_per_agent: Option<u32>,
 
     /// A process other than sim-world that dies mid-run is reported but does not stop
     /// the run nor fail it (for fault experiments)

@@ -85,16 +85,29 @@ pub fn process_count(localization: Localization, robots: usize, per_agent: u32) 
 /// never got going.
 pub const AGENTS_PER_CORE: usize = 5;
 
+/// The fewest robots per agent process that keeps `robots` within the agent
+/// processes `cores` carry in one mesh ([`AGENTS_PER_CORE`]; no core count known
+/// counts as one core): 1 while one process per robot is within it.
+pub fn fitting_robots_per_agent(robots: usize, cores: usize) -> u32 {
+    let limit = AGENTS_PER_CORE * cores.max(1);
+    u32::try_from(robots.div_ceil(limit).max(1)).unwrap_or(u32::MAX)
+}
+
+/// The robots per agent process of a run: the `--robots-per-agent` asked for, or
+/// by default [`fitting_robots_per_agent`].
+pub fn robots_per_agent(robots: usize, asked: Option<u32>, cores: usize) -> u32 {
+    asked.map_or_else(|| fitting_robots_per_agent(robots, cores), |k| k.max(1))
+}
+
 /// A warning when a run would start more agent processes than `cores` carry in one
 /// mesh ([`AGENTS_PER_CORE`]), naming the `--robots-per-agent` that brings their
 /// count down to that; `None` when the count is within it.
 pub fn crowded(robots: usize, per_agent: u32, cores: usize) -> Option<String> {
     let agents = robots.div_ceil(per_agent.max(1) as usize);
-    let limit = AGENTS_PER_CORE * cores.max(1);
-    if agents <= limit {
+    if agents <= AGENTS_PER_CORE * cores.max(1) {
         return None;
     }
-    let k = robots.div_ceil(limit);
+    let k = fitting_robots_per_agent(robots, cores) as usize;
     Some(format!(
         "{agents} agent processes on {cores} cores: a mesh of peers this large may \
          never get going here (each process links to every other); \
@@ -125,7 +138,14 @@ fn id_list(ids: &[u32]) -> String {
 /// The processes of a run, sim-world first (it is the main one: the run ends
 /// with it), the `i`-th listening on `ports[i]` ([`mesh_endpoints`]; `ports`
 /// has [`process_count`] entries).
-pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16]) -> Vec<ProcSpec> {
+/// `per_agent` robots are hosted by each agent process ([`robots_per_agent`]).
+pub fn processes(
+    up: &UpArgs,
+    bins: &Binaries,
+    robot_ids: &[u32],
+    per_agent: u32,
+    ports: &[u16],
+) -> Vec<ProcSpec> {
     let scenario = up.scenario.as_os_str();
     // What every process's Zenoh session shares: no multicast scouting, the
     // lab's namespace, and the user's `--cfg` settings.
@@ -176,9 +196,9 @@ pub fn processes(up: &UpArgs, bins: &Binaries, robot_ids: &[u32], ports: &[u16])
         specs.push(ProcSpec::new(VLM_SERVER, vlm_server, vlm));
     }
 
-    // One process per robot (`agent-3`), or per `--robots-per-agent` robots
+    // One process per robot (`agent-3`), or per `per_agent` robots
     // (`agent-1-10`, hosting robots 1 to 10).
-    for hosted in robot_ids.chunks(up.robots_per_agent.max(1) as usize) {
+    for hosted in robot_ids.chunks(per_agent.max(1) as usize) {
         let mut agent: Vec<OsString> = vec!["--scenario".into(), scenario.into()];
         let name = match hosted {
             [id] => {
@@ -246,12 +266,55 @@ mod tests {
     }
 
     #[test]
+    fn by_default_robots_are_grouped_only_beyond_what_the_cores_carry() {
+        // One process per robot while that is at most 5 per core.
+        assert_eq!(robots_per_agent(4, None, 2), 1);
+        assert_eq!(robots_per_agent(10, None, 2), 1);
+        assert_eq!(robots_per_agent(5, None, 0), 1);
+        // Beyond, the fewest robots per process within it, and then no warning.
+        assert_eq!(robots_per_agent(11, None, 2), 2);
+        assert_eq!(robots_per_agent(100, None, 2), 10);
+        assert_eq!(robots_per_agent(100, None, 8), 3);
+        assert_eq!(robots_per_agent(6, None, 0), 2);
+        for (robots, cores) in [(11, 2), (100, 2), (100, 8), (25, 2), (1000, 1), (6, 0)] {
+            let k = robots_per_agent(robots, None, cores);
+            assert_eq!(
+                crowded(robots, k, cores),
+                None,
+                "{robots} robots, {cores} cores"
+            );
+            if k > 1 {
+                assert!(
+                    crowded(robots, k - 1, cores).is_some(),
+                    "{robots} robots, {cores} cores: {k} is not the fewest"
+                );
+            }
+        }
+        // What is asked is what is started, crowded or not.
+        assert_eq!(robots_per_agent(100, Some(1), 2), 1);
+        assert_eq!(robots_per_agent(4, Some(2), 2), 2);
+        assert_eq!(up(&[]).robots_per_agent, None);
+        assert_eq!(up(&["--robots-per-agent", "1"]).robots_per_agent, Some(1));
+        assert!(Cli::try_parse_from([
+            "lab",
+            "up",
+            "--scenario",
+            "s",
+            "--out",
+            "o",
+            "--robots-per-agent",
+            "0"
+        ])
+        .is_err());
+    }
+
+    #[test]
     fn robots_per_agent_groups_the_robots_into_agent_processes_in_order() {
         let up = up(&["--localization", "truth", "--robots-per-agent", "3"]);
         let ids = [1, 2, 3, 5, 7, 8, 9];
         assert_eq!(process_count(Localization::Truth, ids.len(), 3), 5);
         let ports: Vec<u16> = (7447..7452).collect();
-        let specs = processes(&up, &bins(false), &ids, &ports);
+        let specs = processes(&up, &bins(false), &ids, 3, &ports);
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,
@@ -283,6 +346,7 @@ mod tests {
             &up(&["--foxglove", "0.0.0.0:9000", "--localization", "truth"]),
             &bins(false),
             &[1],
+            1,
             &[7447, 7448, 7449],
         );
         assert!(
@@ -294,6 +358,7 @@ mod tests {
             &up(&["--foxglove", "--localization", "truth"]),
             &bins(false),
             &[1],
+            1,
             &[7447, 7448, 7449],
         );
         assert!(args(&specs[0]).contains("--foxglove 127.0.0.1:8765"));
@@ -301,6 +366,7 @@ mod tests {
             &up(&["--localization", "truth"]),
             &bins(false),
             &[1],
+            1,
             &[7447, 7448, 7449],
         );
         assert!(!args(&specs[0]).contains("--foxglove"));
@@ -320,6 +386,7 @@ mod tests {
             &up(&["--localization", "truth"]),
             &bins(false),
             &[1, 2, 7],
+            1,
             &[7447, 7450, 7451, 7452, 7453],
         );
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
@@ -368,7 +435,7 @@ mod tests {
             "--cfg",
             "transport/link/tx/lease:2000",
         ]);
-        let specs = processes(&up, &bins(true), &[1], &[9000, 9001, 9002, 9003]);
+        let specs = processes(&up, &bins(true), &[1], 1, &[9000, 9001, 9002, 9003]);
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,

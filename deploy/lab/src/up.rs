@@ -46,7 +46,18 @@ pub fn up(args: UpArgs) -> ExitCode {
     };
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    if let Some(w) = plan::crowded(ids.len(), args.robots_per_agent, cores) {
+    let per_agent = plan::robots_per_agent(ids.len(), args.robots_per_agent, cores);
+    if args.robots_per_agent.is_none() && per_agent > 1 {
+        say(&format!(
+            "{} robots on {cores} cores: {per_agent} robots in each agent process ({} \
+             processes; one per robot would be more than {} per core in one mesh of \
+             peers); --robots-per-agent 1 starts one per robot",
+            ids.len(),
+            ids.len().div_ceil(per_agent as usize),
+            plan::AGENTS_PER_CORE,
+        ));
+    }
+    if let Some(w) = plan::crowded(ids.len(), per_agent, cores) {
         say(&format!("warning: {w}"));
     }
 
@@ -67,7 +78,7 @@ pub fn up(args: UpArgs) -> ExitCode {
     // sim-world's port (`--port`, or one lab chooses), then one for each other
     // process to listen on (lab::port::mesh_endpoints). The claims on the ports lab
     // chose are held until lab exits (lab::port::free_port).
-    let count = plan::process_count(args.localization, ids.len(), args.robots_per_agent);
+    let count = plan::process_count(args.localization, ids.len(), per_agent);
     let mut ports = Vec::with_capacity(count);
     let mut _claims = Vec::with_capacity(count);
     for i in 0..count {
@@ -106,7 +117,7 @@ pub fn up(args: UpArgs) -> ExitCode {
     };
 
     let colour = std::io::stdout().is_terminal();
-    let mut specs = plan::processes(&args, &bins, &ids, &ports);
+    let mut specs = plan::processes(&args, &bins, &ids, per_agent, &ports);
     if !colour {
         // Their output ends up in a pipe or a file: no escape codes (tracing honours NO_COLOR).
         for s in &mut specs {
