@@ -231,6 +231,20 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             }
+            if localization == "vision" {
+                // A robot out of the camera's image goes blind and stops, and the
+                // others walk into it once its last pose is forgotten.
+                let gaps = s.vision_gaps();
+                if !gaps.is_empty() {
+                    eprintln!(
+                        "error: --localization vision cannot follow {}: {gaps}. Run it \
+                         with --localization truth, or give the scenario a [camera] that \
+                         sees every robot along its path and a marker for each",
+                        s.name
+                    );
+                    return ExitCode::from(2);
+                }
+            }
             let source = match sim_world::record::ScenarioSource::read(&scenario) {
                 Ok(s) => s,
                 Err(e) => {

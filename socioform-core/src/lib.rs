@@ -20,12 +20,15 @@
 //! - [`camera`]: the overhead camera: pinhole, radial distortion, pose; pixels to
 //!   points of a plane at a height and back.
 //! - [`scenario`]: scenario files (TOML text) → a checked [`scenario::Scenario`].
+//! - [`coverage`]: what a scenario's camera can localize (markers, the image's
+//!   extent along every robot's path), checked before a vision run.
 //! - [`error`]: the configuration errors.
 //! - [`rng`]: a small seeded generator (SplitMix64), for what the callers draw.
 
 pub mod camera;
 pub mod consensus;
 pub mod control;
+pub mod coverage;
 pub mod error;
 pub mod geometry;
 pub mod params;

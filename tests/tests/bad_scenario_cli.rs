@@ -151,3 +151,44 @@ fn a_speed_given_as_text_is_refused_with_exit_code_2_and_one_line() {
     );
     assert!(line.contains("expected f64"), "{line:?}");
 }
+
+/// A live vision run of a scenario whose robot starts out of the camera's image is
+/// refused before any Zenoh session opens: exit code 2, one line naming the robot,
+/// nothing written. The base scenario itself is wholly seen.
+#[test]
+fn a_vision_run_the_camera_cannot_follow_is_refused_with_exit_code_2_and_one_line() {
+    let base = socioform_core::scenario::Scenario::from_toml_str(BASE, "base.toml").expect("base");
+    assert!(base.vision_gaps().is_empty(), "{}", base.vision_gaps());
+    let dir = scratch("unseen");
+    let file = dir.join("unseen.toml");
+    std::fs::write(&file, with("start = [0.0, 0.43]", "start = [30.0, 0.43]")).expect("write");
+    let out_dir = dir.join("out");
+    let out: Output = Command::new(sim_world())
+        .args([
+            "run",
+            "--live",
+            "--localization",
+            "vision",
+            "--no-plot",
+            "--scenario",
+        ])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out_dir)
+        .args(["--no-multicast-scouting", "--wait-for-lab", "1"])
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run sim-world");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let written = std::fs::read_dir(&out_dir).map_or(0, |d| d.count());
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(out.status.code(), Some(2), "stderr:\n{stderr}");
+    assert_eq!(written, 0, "outputs were written");
+    let line = stderr.strip_suffix('\n').unwrap_or(&stderr);
+    assert!(!line.contains('\n'), "one line: {stderr:?}");
+    assert!(
+        line.starts_with("error: --localization vision cannot follow base: robot 3 starts out of the camera's image"),
+        "{line:?}"
+    );
+    assert!(line.contains("--localization truth"), "{line:?}");
+}

@@ -44,6 +44,20 @@ pub fn up(args: UpArgs) -> ExitCode {
             return ExitCode::from(EXIT_USAGE);
         }
     };
+    if args.localization == crate::cli::Localization::Vision {
+        // A robot out of the camera's image goes blind and stops, and the others
+        // walk into it once its last pose is forgotten: refuse such a run.
+        let gaps = scenario.vision_gaps();
+        if !gaps.is_empty() {
+            say(&format!(
+                "error: --localization vision cannot follow {}: {gaps}. Run it with \
+                 --localization truth, or give the scenario a [camera] that sees \
+                 every robot along its path and a marker for each (README, Vision)",
+                scenario.name
+            ));
+            return ExitCode::from(EXIT_USAGE);
+        }
+    }
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let per_agent = plan::robots_per_agent(ids.len(), args.robots_per_agent, cores);

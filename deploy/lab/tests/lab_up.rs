@@ -287,24 +287,48 @@ async fn a_run_starts_everyone_prefixes_their_output_and_prints_the_report() {
     }
 }
 
-#[tokio::test(flavor = "multi_thread")]
-async fn a_bad_scenario_exits_2() {
-    let run = Run::new("bad-scenario");
-    let bad = run.fake.join("bad.toml");
-    std::fs::write(&bad, "name = \"x\"\nduration = \"long\"\n").expect("write");
+/// `lab up` of `scenario` with the stand-ins and lab's defaults otherwise (vision).
+fn refused(run: &Run, scenario: &Path) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_lab"));
     c.args(["up", "--out"])
         .arg(&run.out)
         .arg("--scenario")
-        .arg(&bad)
+        .arg(scenario)
         .arg("--bin-dir")
         .arg(fake_bin_dir())
         .env("LAB_FAKE_DIR", &run.fake)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
-    let end = run_to_end(c).await;
+    c
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_bad_scenario_exits_2() {
+    let run = Run::new("bad-scenario");
+    let bad = run.fake.join("bad.toml");
+    std::fs::write(&bad, "name = \"x\"\nduration = \"long\"\n").expect("write");
+    let end = run_to_end(refused(&run, &bad)).await;
     assert_eq!(end.code, Some(2));
     assert!(end.stderr.contains("bad.toml"), "{}", end.stderr);
+    assert!(!run.fake.join("sim-world.args").exists());
+}
+
+/// hall-100.toml under the default camera: half its robots wear no marker and
+/// the rest start or walk out of the image, so a vision run is refused before
+/// anything starts, naming what is missing.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_scenario_the_camera_cannot_follow_is_refused_with_vision() {
+    let run = Run::new("unseen");
+    let hall = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/hall-100.toml");
+    let end = run_to_end(refused(&run, &hall)).await;
+    assert_eq!(end.code, Some(2), "{}", end.stderr);
+    for part in [
+        "error: --localization vision cannot follow hall-100: robots 50–100 wear no marker",
+        "start out of the camera's image",
+        "--localization truth",
+    ] {
+        assert!(end.stderr.contains(part), "no {part:?} in {}", end.stderr);
+    }
     assert!(!run.fake.join("sim-world.args").exists());
 }
 
