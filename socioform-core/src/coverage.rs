@@ -16,8 +16,10 @@ use crate::social_force::Obstacle;
 /// leaves room for blur and noise.
 pub const EDGE_PX: f64 = 4.0;
 
-/// Time between the samples of a formation's reference path (s).
+/// Time between the samples of a formation's reference path (s)…
 const PATH_STEP: f64 = 0.25;
+/// …with at most this many samples of a path (a longer run samples it sparser).
+const MAX_SAMPLES: f64 = 20_000.0;
 
 /// Robots and round obstacles the camera cannot localize where the run needs
 /// them; all empty when it can. Ids in the scenario's order.
@@ -64,14 +66,17 @@ pub fn marker_in_view(spec: &CameraSpec, p: Vec2, margin: f64) -> bool {
 
 impl Scenario {
     /// What the scenario's camera cannot localize: markers missing, robots that
-    /// start out of the image or whose reference leaves it (sampled every 0.25 s
-    /// until every path has ended), round obstacles out of it.
+    /// start out of the image or whose reference leaves it (sampled every 0.25 s,
+    /// or sparser beyond 20 000 samples, until every path has ended or the run
+    /// does), round obstacles out of it.
     pub fn vision_gaps(&self) -> VisionGaps {
         let spec = &self.camera;
         let seen = |p: Vec2| marker_in_view(spec, p, EDGE_PX);
         let mut g = VisionGaps::default();
-        let end = self.paths_end().max(0.0);
-        let samples = (end / PATH_STEP).ceil() as usize;
+        // The run ends with its duration, whatever is left of the paths.
+        let end = self.paths_end().min(self.duration).max(0.0);
+        let step = PATH_STEP.max(end / MAX_SAMPLES);
+        let samples = (end / step).ceil() as usize;
         for (i, r) in self.robots.iter().enumerate() {
             if r.marker.is_none() {
                 g.robots_unmarked.push(r.id);
@@ -83,7 +88,7 @@ impl Scenario {
             }
             let t0 = self.groups[r.group].start_time.max(0.0);
             let first_out = (0..=samples)
-                .map(|k| (k as f64 * PATH_STEP).min(end).max(t0))
+                .map(|k| (k as f64 * step).min(end).max(t0))
                 .find(|&t| !seen(self.reference(i, t).position));
             if let Some(t) = first_out {
                 g.paths_unseen.push((r.id, t));
