@@ -237,10 +237,10 @@ fn main() -> ExitCode {
                 let gaps = s.vision_gaps();
                 if !gaps.is_empty() {
                     eprintln!(
-                        "error: --localization vision cannot follow {}: {gaps}. Run it \
-                         with --localization truth, or give the scenario a [camera] that \
-                         sees every robot along its path and a marker for each",
-                        s.name
+                        "error: --localization vision cannot follow {}: {gaps}. {} \
+                         (README, Vision)",
+                        s.name,
+                        gaps.advice()
                     );
                     return ExitCode::from(2);
                 }

@@ -16,10 +16,16 @@ use crate::social_force::Obstacle;
 /// leaves room for blur and noise.
 pub const EDGE_PX: f64 = 4.0;
 
-/// Time between the samples of a formation's reference path (s)…
+/// Time between the samples of a formation's reference path (s), at most…
 const PATH_STEP: f64 = 0.25;
-/// …with at most this many samples of a path (a longer run samples it sparser).
+/// …and short enough that its virtual center moves at most this far (m)…
+const PATH_MOVE: f64 = 0.05;
+/// …but with at most this many samples of a path (a longer one sampled sparser).
 const MAX_SAMPLES: f64 = 20_000.0;
+/// How far a marker's point, taken to its pixel and back to its plane, may land
+/// from where it was (m): farther, the lens's distortion folded it back into the
+/// image from beyond the image's edge, where the camera does not see it.
+const ROUND_TRIP_M: f64 = 1e-4;
 
 /// Robots and round obstacles the camera cannot localize where the run needs
 /// them; all empty when it can. Ids in the scenario's order.
@@ -39,9 +45,27 @@ pub struct VisionGaps {
     /// The floor the image covers at the markers' height: (x min, x max, y min,
     /// y max) of its corners, for the message.
     pub view: Option<(f64, f64, f64, f64)>,
+    /// The robots and round obstacles of the scenario: more than DICT_4X4_50's 50
+    /// cannot all be marked.
+    pub to_mark: usize,
 }
 
 impl VisionGaps {
+    /// What to do about the gaps, for the user.
+    pub fn advice(&self) -> String {
+        if self.to_mark > MARKER_IDS as usize {
+            format!(
+                "Run it with --localization truth: DICT_4X4_50's {MARKER_IDS} markers \
+                 cannot mark its {} robots and round obstacles",
+                self.to_mark
+            )
+        } else {
+            "Run it with --localization truth, or give every robot and round obstacle \
+             a marker and the scenario a [camera] that sees each along its path"
+                .to_string()
+        }
+    }
+
     /// True when the camera can localize everything, everywhere the run needs it.
     pub fn is_empty(&self) -> bool {
         self.robots_unmarked.is_empty()
@@ -54,29 +78,51 @@ impl VisionGaps {
 
 /// True if a marker centred at `p` lies wholly in the image, `margin` pixels in,
 /// whatever its heading: the circle through its corners, at the markers' height.
+/// A point whose pixel leads back elsewhere on its plane is not seen: far enough
+/// out, a barrel distortion bends points from beyond the image's edge back into
+/// it (the model's radius turns back), and the image shows the nearer point there.
 pub fn marker_in_view(spec: &CameraSpec, p: Vec2, margin: f64) -> bool {
+    let (cam, h) = (&spec.camera, spec.marker_height);
     let r = spec.marker_size / std::f64::consts::SQRT_2;
     (0..16).all(|k| {
         let a = f64::from(k) * std::f64::consts::TAU / 16.0;
-        spec.camera
-            .project_at(p + Vec2::new(a.cos(), a.sin()) * r, spec.marker_height)
-            .is_some_and(|(u, v)| spec.camera.inside(u, v, margin))
+        let q = p + Vec2::new(a.cos(), a.sin()) * r;
+        cam.project_at(q, h).is_some_and(|(u, v)| {
+            cam.inside(u, v, margin)
+                && cam
+                    .unproject_to_plane(u, v, h)
+                    .is_some_and(|back| (back - q).norm() <= ROUND_TRIP_M)
+        })
     })
 }
 
 impl Scenario {
     /// What the scenario's camera cannot localize: markers missing, robots that
-    /// start out of the image or whose reference leaves it (sampled every 0.25 s,
-    /// or sparser beyond 20 000 samples, until every path has ended or the run
-    /// does), round obstacles out of it.
+    /// start out of the image or whose reference leaves it, round obstacles out
+    /// of it. A group's path is sampled from its start until it ends or the run
+    /// does, every 0.25 s or every 5 cm of its virtual center's walk if shorter,
+    /// but at most 20 000 times.
     pub fn vision_gaps(&self) -> VisionGaps {
         let spec = &self.camera;
         let seen = |p: Vec2| marker_in_view(spec, p, EDGE_PX);
         let mut g = VisionGaps::default();
-        // The run ends with its duration, whatever is left of the paths.
-        let end = self.paths_end().min(self.duration).max(0.0);
-        let step = PATH_STEP.max(end / MAX_SAMPLES);
-        let samples = (end / step).ceil() as usize;
+        // Each group's span of the run (s) and its sampling step.
+        let spans: Vec<(f64, f64, f64)> = self
+            .groups
+            .iter()
+            .map(|grp| {
+                let t0 = grp.start_time.clamp(0.0, self.duration);
+                let t1 = (grp.start_time + grp.path.duration()).clamp(t0, self.duration);
+                let (len, dur) = (grp.path.length(), grp.path.duration());
+                let by_move = if len > 0.0 && dur > 0.0 {
+                    PATH_MOVE * dur / len
+                } else {
+                    PATH_STEP
+                };
+                let step = PATH_STEP.min(by_move).max((t1 - t0) / MAX_SAMPLES);
+                (t0, t1, step)
+            })
+            .collect();
         for (i, r) in self.robots.iter().enumerate() {
             if r.marker.is_none() {
                 g.robots_unmarked.push(r.id);
@@ -86,14 +132,21 @@ impl Scenario {
                 g.starts_unseen.push(r.id);
                 continue; // named once
             }
-            let t0 = self.groups[r.group].start_time.max(0.0);
+            let (t0, t1, step) = spans[r.group];
+            let samples = ((t1 - t0) / step).ceil() as usize;
             let first_out = (0..=samples)
-                .map(|k| (k as f64 * step).min(end).max(t0))
+                .map(|k| (t0 + k as f64 * step).min(t1))
                 .find(|&t| !seen(self.reference(i, t).position));
             if let Some(t) = first_out {
                 g.paths_unseen.push((r.id, t));
             }
         }
+        g.to_mark = self.robots.len()
+            + self
+                .obstacles
+                .iter()
+                .filter(|o| matches!(o.shape, Obstacle::Circle { .. }))
+                .count();
         for o in &self.obstacles {
             let Obstacle::Circle { center, .. } = o.shape else {
                 continue; // walls are known from the scenario, not seen
@@ -133,7 +186,7 @@ fn ids(list: impl IntoIterator<Item = u32>) -> String {
     let mut i = 0;
     while i < v.len() {
         let mut j = i;
-        while j + 1 < v.len() && v[j + 1] == v[j] + 1 {
+        while j + 1 < v.len() && v[j + 1] == v[j].wrapping_add(1) {
             j += 1;
         }
         parts.push(if j == i {
@@ -240,8 +293,8 @@ mod tests {
         let s = scenario(HALL);
         let g = s.vision_gaps();
         assert!(!g.is_empty());
-        // Robots 50–100 wear no marker: their ids are beyond DICT_4X4_50's, and
-        // `0` is nobody's.
+        // Robots 50–100 wear no marker: their ids are beyond DICT_4X4_50's (the
+        // one id left, 0, went to the first pillar).
         let unmarked: Vec<u32> = (50..=100).collect();
         assert_eq!(g.robots_unmarked, unmarked);
         // Of the marked, those that start in the image walk out of it.
@@ -258,6 +311,10 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("the image covers about x "), "{text}");
+        assert_eq!(g.to_mark, 104);
+        assert!(g
+            .advice()
+            .contains("cannot mark its 104 robots and round obstacles"));
     }
 
     #[test]
@@ -269,6 +326,9 @@ mod tests {
         assert_eq!(g.starts_unseen, [4]);
         assert!(g.paths_unseen.is_empty(), "{g:?}");
         assert!(g.to_string().starts_with("robot 4 starts out of"), "{g}");
+        assert!(g
+            .advice()
+            .contains("give every robot and round obstacle a marker"));
 
         let mut s = scenario(PAPER);
         s.robots[0].marker = None;
@@ -300,6 +360,27 @@ mod tests {
         assert_eq!(g.starts_unseen, [1, 2, 3, 4]);
         assert!(g.paths_unseen.is_empty(), "named once: {g:?}");
         assert_eq!(g.obstacles_unseen.len(), 1);
+    }
+
+    #[test]
+    fn a_point_the_distortion_folds_back_into_the_image_is_not_seen() {
+        // 22 m east of the default camera's floor point, the barrel distortion's
+        // radius has turned back: the point projects inside the image (u ≈ 990),
+        // but the image shows a nearer point at that pixel.
+        let s = scenario(PAPER);
+        let (cam, h) = (&s.camera.camera, s.camera.marker_height);
+        let far = Vec2::new(22.0, 0.8);
+        let (u, v) = cam.project_at(far, h).expect("in front");
+        assert!(cam.inside(u, v, 50.0), "({u}, {v})");
+        assert!((cam.unproject_to_plane(u, v, h).expect("on the plane") - far).norm() > 1.0);
+        assert!(!marker_in_view(&s.camera, far, EDGE_PX));
+        let mut s = s;
+        let i = s.robots.iter().position(|r| r.id == 4).expect("R4");
+        s.robots[i].start.x = far.x;
+        s.robots[i].start.y = far.y;
+        assert_eq!(s.vision_gaps().starts_unseen, [4]);
+        // Well inside, the way back lands where it started.
+        assert!(marker_in_view(&s.camera, Vec2::new(3.5, 0.8), EDGE_PX));
     }
 
     #[test]

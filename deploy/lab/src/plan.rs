@@ -102,18 +102,28 @@ pub fn robots_per_agent(robots: usize, asked: Option<u32>, cores: usize) -> u32 
 /// A warning when a run would start more agent processes than `cores` carry in one
 /// mesh ([`AGENTS_PER_CORE`]), naming the `--robots-per-agent` that brings their
 /// count down to that; `None` when the count is within it.
-pub fn crowded(robots: usize, per_agent: u32, cores: usize) -> Option<String> {
+pub fn crowded(robots: usize, per_agent: u32, cores_known: usize) -> Option<String> {
     let agents = robots.div_ceil(per_agent.max(1) as usize);
-    if agents <= AGENTS_PER_CORE * cores.max(1) {
+    if agents <= AGENTS_PER_CORE * cores_known.max(1) {
         return None;
     }
-    let k = fitting_robots_per_agent(robots, cores) as usize;
+    let k = fitting_robots_per_agent(robots, cores_known) as usize;
     Some(format!(
-        "{agents} agent processes on {cores} cores: a mesh of peers this large may \
+        "{agents} agent processes on {}: a mesh of peers this large may \
          never get going here (each process links to every other); \
          --robots-per-agent {k} starts {} instead",
+        cores(cores_known),
         robots.div_ceil(k)
     ))
+}
+
+/// `1 core`, `2 cores`.
+pub fn cores(n: usize) -> String {
+    if n == 1 {
+        "1 core".to_string()
+    } else {
+        format!("{n} cores")
+    }
 }
 
 /// Ids as `agent --ids` takes them, runs of consecutive ids as ranges: `1-4,7,9-10`.
@@ -262,6 +272,8 @@ mod tests {
         assert!(w.ends_with("--robots-per-agent 3 starts 9 instead"), "{w}");
         // No core count known: one core.
         assert!(crowded(6, 1, 0).is_some());
+        let w = crowded(6, 1, 1).expect("6 on 1 core");
+        assert!(w.starts_with("6 agent processes on 1 core: "), "{w}");
         assert_eq!(crowded(5, 1, 0), None);
     }
 

@@ -50,10 +50,9 @@ pub fn up(args: UpArgs) -> ExitCode {
         let gaps = scenario.vision_gaps();
         if !gaps.is_empty() {
             say(&format!(
-                "error: --localization vision cannot follow {}: {gaps}. Run it with \
-                 --localization truth, or give the scenario a [camera] that sees \
-                 every robot along its path and a marker for each (README, Vision)",
-                scenario.name
+                "error: --localization vision cannot follow {}: {gaps}. {} (README, Vision)",
+                scenario.name,
+                gaps.advice()
             ));
             return ExitCode::from(EXIT_USAGE);
         }
@@ -63,10 +62,11 @@ pub fn up(args: UpArgs) -> ExitCode {
     let per_agent = plan::robots_per_agent(ids.len(), args.robots_per_agent, cores);
     if args.robots_per_agent.is_none() && per_agent > 1 {
         say(&format!(
-            "{} robots on {cores} cores: {per_agent} robots in each agent process ({} \
+            "{} robots on {}: up to {per_agent} robots in each agent process ({} \
              processes; one per robot would be more than {} per core in one mesh of \
              peers); --robots-per-agent 1 starts one per robot",
             ids.len(),
+            plan::cores(cores),
             ids.len().div_ceil(per_agent as usize),
             plan::AGENTS_PER_CORE,
         ));
