@@ -232,16 +232,8 @@ fn main() -> ExitCode {
                 }
             }
             if localization == "vision" {
-                // A robot out of the camera's image goes blind and stops, and the
-                // others walk into it once its last pose is forgotten.
-                let gaps = s.vision_gaps();
-                if !gaps.is_empty() {
-                    eprintln!(
-                        "error: --localization vision cannot follow {}: {gaps}. {} \
-                         (README, Vision)",
-                        s.name,
-                        gaps.advice()
-                    );
+                if let Some(refusal) = s.vision_refusal() {
+                    eprintln!("error: {refusal}");
                     return ExitCode::from(2);
                 }
             }

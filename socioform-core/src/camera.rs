@@ -196,6 +196,20 @@ impl Camera {
         self.meet_plane(self.ray(u, v), h)
     }
 
+    /// The pixel of the point `p` of the plane at height `h` if the image shows
+    /// that point there, `margin` pixels in from every edge: the pixel is inside
+    /// and leads back to `p`. Far enough out, a barrel distortion's radius turns
+    /// back and folds points from beyond the image's edge into it, where the image
+    /// shows a nearer point of the plane.
+    pub fn seen_at(&self, p: Vec2, h: f64, margin: f64) -> Option<(f64, f64)> {
+        /// How far from `p` its pixel may lead back (m): the inverse is exact to
+        /// ~1e-15 where the model is monotonic.
+        const ROUND_TRIP_M: f64 = 1e-4;
+        let (u, v) = self.project_at(p, h)?;
+        let back = self.unproject_to_plane(u, v, h)?;
+        (self.inside(u, v, margin) && (back - p).norm() <= ROUND_TRIP_M).then_some((u, v))
+    }
+
     /// True if the pixel is inside the image, `margin` pixels from every edge.
     pub fn inside(&self, u: f64, v: f64, margin: f64) -> bool {
         u >= margin

@@ -22,10 +22,6 @@ const PATH_STEP: f64 = 0.25;
 const PATH_MOVE: f64 = 0.05;
 /// …but with at most this many samples of a path (a longer one sampled sparser).
 const MAX_SAMPLES: f64 = 20_000.0;
-/// How far a marker's point, taken to its pixel and back to its plane, may land
-/// from where it was (m): farther, the lens's distortion folded it back into the
-/// image from beyond the image's edge, where the camera does not see it.
-const ROUND_TRIP_M: f64 = 1e-4;
 
 /// Robots and round obstacles the camera cannot localize where the run needs
 /// them; all empty when it can. Ids in the scenario's order.
@@ -52,7 +48,7 @@ pub struct VisionGaps {
 
 impl VisionGaps {
     /// What to do about the gaps, for the user.
-    pub fn advice(&self) -> String {
+    fn advice(&self) -> String {
         if self.to_mark > MARKER_IDS as usize {
             format!(
                 "Run it with --localization truth: DICT_4X4_50's {MARKER_IDS} markers \
@@ -77,26 +73,33 @@ impl VisionGaps {
 }
 
 /// True if a marker centred at `p` lies wholly in the image, `margin` pixels in,
-/// whatever its heading: the circle through its corners, at the markers' height.
-/// A point whose pixel leads back elsewhere on its plane is not seen: far enough
-/// out, a barrel distortion bends points from beyond the image's edge back into
-/// it (the model's radius turns back), and the image shows the nearer point there.
+/// whatever its heading: the circle through its corners, at the markers' height,
+/// seen where it is ([`crate::camera::Camera::seen_at`]).
 pub fn marker_in_view(spec: &CameraSpec, p: Vec2, margin: f64) -> bool {
-    let (cam, h) = (&spec.camera, spec.marker_height);
     let r = spec.marker_size / std::f64::consts::SQRT_2;
     (0..16).all(|k| {
         let a = f64::from(k) * std::f64::consts::TAU / 16.0;
         let q = p + Vec2::new(a.cos(), a.sin()) * r;
-        cam.project_at(q, h).is_some_and(|(u, v)| {
-            cam.inside(u, v, margin)
-                && cam
-                    .unproject_to_plane(u, v, h)
-                    .is_some_and(|back| (back - q).norm() <= ROUND_TRIP_M)
-        })
+        spec.camera.seen_at(q, spec.marker_height, margin).is_some()
     })
 }
 
 impl Scenario {
+    /// The refusal of a vision run of this scenario (`lab up`, `sim-world run
+    /// --live`), or `None` when its camera can follow it: a robot out of the
+    /// camera's image goes blind and stops, and the others walk into it once its
+    /// last pose is forgotten.
+    pub fn vision_refusal(&self) -> Option<String> {
+        let gaps = self.vision_gaps();
+        (!gaps.is_empty()).then(|| {
+            format!(
+                "--localization vision cannot follow {}: {gaps}. {} (README, Vision)",
+                self.name,
+                gaps.advice()
+            )
+        })
+    }
+
     /// What the scenario's camera cannot localize: markers missing, robots that
     /// start out of the image or whose reference leaves it, round obstacles out
     /// of it. A group's path is sampled from its start until it ends or the run
@@ -141,16 +144,12 @@ impl Scenario {
                 g.paths_unseen.push((r.id, t));
             }
         }
-        g.to_mark = self.robots.len()
-            + self
-                .obstacles
-                .iter()
-                .filter(|o| matches!(o.shape, Obstacle::Circle { .. }))
-                .count();
+        g.to_mark = self.robots.len();
         for o in &self.obstacles {
             let Obstacle::Circle { center, .. } = o.shape else {
                 continue; // walls are known from the scenario, not seen
             };
+            g.to_mark += 1;
             if o.marker.is_none() {
                 g.obstacles_unmarked.push(o.id);
             } else if !seen(center) {
@@ -284,6 +283,7 @@ mod tests {
         let s = scenario(PAPER);
         let g = s.vision_gaps();
         assert!(g.is_empty(), "{g}");
+        assert_eq!(s.vision_refusal(), None);
         let (x0, x1, y0, y1) = g.view.expect("a view");
         assert!(x0 < -0.5 && x1 > 7.5 && y0 < -1.0 && y1 > 2.5, "{g:?}");
     }
@@ -312,6 +312,14 @@ mod tests {
         );
         assert!(text.contains("the image covers about x "), "{text}");
         assert_eq!(g.to_mark, 104);
+        let refusal = s.vision_refusal().expect("refused");
+        assert_eq!(
+            refusal,
+            format!(
+                "--localization vision cannot follow hall-100: {g}. {} (README, Vision)",
+                g.advice()
+            )
+        );
         assert!(g
             .advice()
             .contains("cannot mark its 104 robots and round obstacles"));

@@ -77,25 +77,36 @@ impl Thing {
     }
 }
 
-/// The four corners (pixels) of a marker as OpenCV reports them: the marker image's
-/// top-left, top-right, bottom-right, bottom-left. The image's columns run along the
-/// thing's heading and its rows to its right.
+/// The four corners of a marker on the plane at its height, in the order OpenCV
+/// reports them: the marker image's top-left, top-right, bottom-right,
+/// bottom-left. The image's columns run along the thing's heading and its rows to
+/// its right.
+fn marker_points(spec: &CameraSpec, t: &Thing) -> [Vec2; 4] {
+    let s = spec.marker_size / 2.0;
+    [(-s, s), (s, s), (s, -s), (-s, -s)]
+        .map(|(a, b)| t.position + rotate(Vec2::new(a, b), t.heading))
+}
+
+/// The four corners (pixels) of a marker as OpenCV reports them
+/// ([`marker_points`]' order).
 pub fn marker_corners(spec: &CameraSpec, t: &Thing) -> Option<[(f64, f64); 4]> {
     let h = t.marker_height(spec);
-    let s = spec.marker_size / 2.0;
     let mut out = [(0.0, 0.0); 4];
-    for (k, (a, b)) in [(-s, s), (s, s), (s, -s), (-s, -s)].iter().enumerate() {
-        let p = t.position + rotate(Vec2::new(*a, *b), t.heading);
+    for (k, p) in marker_points(spec, t).into_iter().enumerate() {
         out[k] = spec.camera.project_at(p, h)?;
     }
     Some(out)
 }
 
-/// True if the whole marker (not its pad) is in the image, `margin` pixels in.
+/// True if the whole marker (not its pad) is in the image, `margin` pixels in,
+/// every corner seen where it is (`Camera::seen_at`: not a point beyond the
+/// image's edge that the lens's distortion folds into it).
 pub fn marker_visible(spec: &CameraSpec, t: &Thing, margin: f64) -> bool {
+    let h = t.marker_height(spec);
     t.marker.is_some()
-        && marker_corners(spec, t)
-            .is_some_and(|c| c.iter().all(|&(u, v)| spec.camera.inside(u, v, margin)))
+        && marker_points(spec, t)
+            .iter()
+            .all(|&p| spec.camera.seen_at(p, h, margin).is_some())
 }
 
 /// One flat shape at a height, as drawn.
@@ -386,5 +397,17 @@ mod tests {
             ..t
         };
         assert!(!marker_visible(&spec, &away, 2.0));
+        // 22 m east the lens's distortion folds the corners back into the image,
+        // where the image shows nearer floor: not visible.
+        let folded = Thing {
+            position: Vec2::new(22.0, 0.8),
+            ..t
+        };
+        let c = marker_corners(&spec, &folded).expect("in front");
+        assert!(
+            c.iter().all(|&(u, v)| spec.camera.inside(u, v, 2.0)),
+            "{c:?}"
+        );
+        assert!(!marker_visible(&spec, &folded, 2.0));
     }
 }

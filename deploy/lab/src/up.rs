@@ -45,15 +45,8 @@ pub fn up(args: UpArgs) -> ExitCode {
         }
     };
     if args.localization == crate::cli::Localization::Vision {
-        // A robot out of the camera's image goes blind and stops, and the others
-        // walk into it once its last pose is forgotten: refuse such a run.
-        let gaps = scenario.vision_gaps();
-        if !gaps.is_empty() {
-            say(&format!(
-                "error: --localization vision cannot follow {}: {gaps}. {} (README, Vision)",
-                scenario.name,
-                gaps.advice()
-            ));
+        if let Some(refusal) = scenario.vision_refusal() {
+            say(&format!("error: {refusal}"));
             return ExitCode::from(EXIT_USAGE);
         }
     }
