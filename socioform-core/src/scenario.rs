@@ -234,7 +234,7 @@ impl CameraEntry {
         };
         // The distortion must stay monotonic over the image, or pixels do not map
         // back to single rays.
-        let corner = ((w.max(w - cx) / fx).powi(2) + (h.max(h - cy) / fy).powi(2)).sqrt();
+        let corner = ((cx.max(w - cx) / fx).powi(2) + (cy.max(h - cy) / fy).powi(2)).sqrt();
         let r2 = corner * corner;
         if 1.0 + 3.0 * self.k1 * r2 + 5.0 * self.k2 * r2 * r2 <= 0.05 {
             return Err(ConfigError::Invalid {

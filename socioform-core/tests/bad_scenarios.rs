@@ -306,3 +306,33 @@ fn a_robot_in_no_group_is_named() {
         &["robots[3]", "robot 4 belongs to no group", "group of one"],
     );
 }
+
+// ------------------------------------------------------------- the camera
+
+/// The base with a `[camera]` section of these keys.
+fn with_camera(keys: &str) -> String {
+    format!("{BASE}\n[camera]\n{keys}\n")
+}
+
+#[test]
+fn a_distortion_is_judged_over_the_image_it_covers() {
+    // A square 90° image: its corners lie at r = √2 in the normalized image,
+    // where k1 = −0.05 keeps the lens monotonic (1 + 3·k1·r² = 0.7).
+    let square = with_camera("width = 1200\nheight = 1200\nheight_m = 7.0");
+    Scenario::from_toml_str(&square, ORIGIN).expect("a mild barrel over a square image");
+    // k1 = −0.2 folds it over before the corners (1 + 3·k1·r² = −0.2).
+    let msg = refused(&with_camera("width = 1200\nheight = 1200\nk1 = -0.2"));
+    assert_says(&msg, &["camera.k1", "folds the image over"]);
+    // An off-centre principal point moves the farthest corner out: cx = 0 puts
+    // it at r = √5, where k1 = −0.1 folds (1 + 3·k1·r² = −0.5) although it would
+    // not with the centre in the middle (r = √2: 0.4).
+    Scenario::from_toml_str(
+        &with_camera("width = 1200\nheight = 1200\nk1 = -0.1"),
+        ORIGIN,
+    )
+    .expect("centred");
+    let msg = refused(&with_camera(
+        "width = 1200\nheight = 1200\nk1 = -0.1\ncx = 0.0",
+    ));
+    assert_says(&msg, &["camera.k1"]);
+}
