@@ -273,6 +273,26 @@ pub fn summary(r: &Report) -> String {
             "  vision: position RMS {:.4} m (max {:.4}), heading RMS {:.2}° (max {:.2}), detection rate {:.3} over {}/{} frames answered, false positives {}\n",
             v.position_rms_m, v.position_max_m, v.heading_rms_deg, v.heading_max_deg, v.detection_rate, v.frames_answered, v.frames, v.false_positives
         ));
+        if !v.out_of_view.is_empty() {
+            let each: Vec<String> = v
+                .out_of_view
+                .iter()
+                .map(|o| {
+                    format!(
+                        "R{} in {} frame{}, t = {:.1}–{:.1} s",
+                        o.id,
+                        o.frames,
+                        if o.frames == 1 { "" } else { "s" },
+                        o.first_s,
+                        o.last_s
+                    )
+                })
+                .collect();
+            s.push_str(&format!(
+                "  vision: out of the camera's view (not seen there; an agent stops a robot not seen for its --pose-timeout, 0.5 s by default): {}\n",
+                each.join("; ")
+            ));
+        }
     }
     for g in r.groups.iter().filter(|g| g.members.len() > 1) {
         s.push_str(&format!(
@@ -281,4 +301,48 @@ pub fn summary(r: &Report) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::{OutOfView, VisionScore};
+
+    /// The summary names the robots the camera lost, and says nothing of it when
+    /// it lost none.
+    #[test]
+    fn the_summary_names_the_robots_out_of_the_cameras_view() {
+        let text = include_str!("../../deploy/scenarios/head-on.toml");
+        let scenario = Scenario::from_toml_str(text, "head-on.toml").expect("scenario");
+        let (world, recorder) = simulate(scenario, |_| Ok(()), |_, _| {}).expect("run");
+        let mut report = recorder.report(&world, "live", "vision");
+        report.vision = Some(VisionScore::default());
+        assert!(!summary(&report).contains("out of the camera's view"));
+        report.vision = Some(VisionScore {
+            out_of_view: vec![
+                OutOfView {
+                    id: 1,
+                    frames: 14,
+                    first_s: 12.3,
+                    last_s: 13.6,
+                },
+                OutOfView {
+                    id: 2,
+                    frames: 1,
+                    first_s: 20.0,
+                    last_s: 20.0,
+                },
+            ],
+            ..VisionScore::default()
+        });
+        let s = summary(&report);
+        assert!(
+            s.contains(
+                "out of the camera's view (not seen there; an agent stops a robot not seen for \
+                 its --pose-timeout, 0.5 s by default): R1 in 14 frames, t = 12.3–13.6 s; R2 in \
+                 1 frame, t = 20.0–20.0 s\n"
+            ),
+            "{s}"
+        );
+    }
 }

@@ -205,6 +205,22 @@ pub struct VisionScore {
     /// Poses for a robot not in view at their stamp, stamped at no frame's instant,
     /// or farther than 0.1 m from the truth.
     pub false_positives: u64,
+    /// The robots whose marker was not wholly in the image in some frames (not
+    /// seen there; an agent stops a robot it has not seen for its pose timeout), by
+    /// id; empty when the camera saw everyone throughout.
+    /// The detection rate counts only the robots in view.
+    #[serde(default)]
+    pub out_of_view: Vec<OutOfView>,
+}
+
+/// One robot's frames out of the camera's view.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct OutOfView {
+    pub id: u32,
+    pub frames: u64,
+    /// The instants of the first and the last of those frames (s).
+    pub first_s: f64,
+    pub last_s: f64,
 }
 
 /// Scores vlm-server's poses against the truth of the frames' instants.
@@ -274,6 +290,20 @@ impl Scorer {
             .sum();
         let n = self.n.max(1) as f64;
         let r6 = |x: f64| (x * 1e6).round() / 1e6;
+        let mut out: BTreeMap<u32, OutOfView> = BTreeMap::new();
+        for (&k, f) in &self.frames {
+            let t = k as f64 / 1e4;
+            for &id in f.iter().filter(|(_, e)| !e.3).map(|(id, _)| id) {
+                let o = out.entry(id).or_insert(OutOfView {
+                    id,
+                    frames: 0,
+                    first_s: t,
+                    last_s: t,
+                });
+                o.frames += 1;
+                o.last_s = t;
+            }
+        }
         VisionScore {
             frames: self.frames.len() as u64,
             poses: self.poses,
@@ -288,6 +318,7 @@ impl Scorer {
                 r6(answered as f64 / visible as f64)
             },
             false_positives: self.false_positives,
+            out_of_view: out.into_values().collect(),
         }
     }
 }
@@ -334,5 +365,40 @@ mod tests {
         assert!((v.position_rms_m - 0.003).abs() < 1e-9);
         assert_eq!(v.false_positives, 3);
         assert!((v.detection_rate - 0.5).abs() < 1e-9);
+        assert_eq!(
+            v.out_of_view,
+            vec![OutOfView {
+                id: 3,
+                frames: 1,
+                first_s: 0.1,
+                last_s: 0.1
+            }]
+        );
+    }
+
+    #[test]
+    fn the_frames_a_robot_was_out_of_view_are_counted_from_the_first_to_the_last() {
+        let mut s = Scorer::default();
+        for (t, seen) in [
+            (0.1, true),
+            (0.2, false),
+            (0.3, false),
+            (0.4, true),
+            (0.5, false),
+        ] {
+            s.note_frame(t, &[(1, 0.0, 0.0, 0.0, true), (2, 9.0, 0.0, 0.0, seen)]);
+        }
+        let v = s.score();
+        assert_eq!(v.out_of_view.len(), 1, "{v:?}");
+        let o = &v.out_of_view[0];
+        assert_eq!((o.id, o.frames), (2, 3));
+        assert!(
+            (o.first_s - 0.2).abs() < 1e-9 && (o.last_s - 0.5).abs() < 1e-9,
+            "{o:?}"
+        );
+        // Seen throughout: nothing to report.
+        let mut s = Scorer::default();
+        s.note_frame(0.1, &[(1, 0.0, 0.0, 0.0, true)]);
+        assert!(s.score().out_of_view.is_empty());
     }
 }
