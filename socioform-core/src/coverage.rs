@@ -8,7 +8,7 @@
 use std::fmt;
 
 use crate::geometry::Vec2;
-use crate::scenario::{CameraSpec, Scenario, MARKER_IDS};
+use crate::scenario::{CameraEntry, CameraSpec, Scenario, MARKER_IDS};
 use crate::social_force::Obstacle;
 
 /// How far in from the image's edges a marker must lie (pixels): vlm-server drops
@@ -22,6 +22,21 @@ const PATH_STEP: f64 = 0.25;
 const PATH_MOVE: f64 = 0.05;
 /// …but with at most this many samples of a path (a longer one sampled sparser).
 const MAX_SAMPLES: f64 = 20_000.0;
+
+/// A suggested camera shows a marker at least this many pixels across at the
+/// image's centre: vlm-server finds the default markers at 11 px (640×480) in
+/// 98 % of frames and all of them at 23 px (1280×720).
+pub const SUGGEST_MARKER_PX: f64 = 16.0;
+/// …and at least this many at the edge of the floor the run needs, where the
+/// view is oblique and the lens's barrel shrinks it.
+pub const SUGGEST_EDGE_MARKER_PX: f64 = 12.0;
+/// The most pixels a suggested camera has: 3840 × 2160's, 8.3 megapixels.
+pub const SUGGEST_MAX_PIXELS: f64 = 3840.0 * 2160.0;
+/// The floor a suggested camera sees beyond the run's extent (m), besides the
+/// marker itself: the robots step off their references to avoid each other.
+pub const SUGGEST_MARGIN_M: f64 = 0.5;
+/// The widest image suggested: 3 pixels across to 1 down.
+const MAX_ASPECT: f64 = 3.0;
 
 /// Robots and round obstacles the camera cannot localize where the run needs
 /// them; all empty when it can. Ids in the scenario's order.
@@ -47,19 +62,12 @@ pub struct VisionGaps {
 }
 
 impl VisionGaps {
-    /// What to do about the gaps, for the user.
-    fn advice(&self) -> String {
-        if self.to_mark > MARKER_IDS as usize {
-            format!(
-                "Run it with --localization truth: DICT_4X4_50's {MARKER_IDS} markers \
-                 cannot mark its {} robots and round obstacles",
-                self.to_mark
-            )
-        } else {
-            "Run it with --localization truth, or give every robot and round obstacle \
-             a marker and the scenario a [camera] that sees each along its path"
-                .to_string()
-        }
+    /// True when every robot and round obstacle that wears a marker is in the
+    /// image wherever the run needs it (whether or not all wear one).
+    pub fn all_marked_seen(&self) -> bool {
+        self.starts_unseen.is_empty()
+            && self.paths_unseen.is_empty()
+            && self.obstacles_unseen.is_empty()
     }
 
     /// True when the camera can localize everything, everywhere the run needs it.
@@ -91,27 +99,178 @@ impl Scenario {
     /// last pose is forgotten.
     pub fn vision_refusal(&self) -> Option<String> {
         let gaps = self.vision_gaps();
-        (!gaps.is_empty()).then(|| {
-            format!(
-                "--localization vision cannot follow {}: {gaps}. {} (README, Vision)",
-                self.name,
-                gaps.advice()
-            )
-        })
+        if gaps.is_empty() {
+            return None;
+        }
+        let advice = self.vision_advice(&gaps);
+        Some(format!(
+            "--localization vision cannot follow {}: {gaps}. {advice} (README, Vision)",
+            self.name
+        ))
     }
 
-    /// What the scenario's camera cannot localize: markers missing, robots that
-    /// start out of the image or whose reference leaves it, round obstacles out
-    /// of it. A group's path is sampled from its start until it ends or the run
-    /// does, every 0.25 s or every 5 cm of its virtual center's walk if shorter,
-    /// but at most 20 000 times.
-    pub fn vision_gaps(&self) -> VisionGaps {
+    /// What to do about the gaps, for the user: `--localization truth`, or mark
+    /// every robot and round obstacle and set the camera that sees them all
+    /// ([`Scenario::suggested_camera`]), or bigger markers when no one camera can.
+    pub fn vision_advice(&self, gaps: &VisionGaps) -> String {
+        if gaps.to_mark > MARKER_IDS as usize {
+            return format!(
+                "Run it with --localization truth: DICT_4X4_50's {MARKER_IDS} markers \
+                 cannot mark its {} robots and round obstacles",
+                gaps.to_mark
+            );
+        }
+        let mut todo = Vec::new();
+        if !(gaps.robots_unmarked.is_empty() && gaps.obstacles_unmarked.is_empty()) {
+            todo.push("give every robot and round obstacle a marker (`marker`)".to_string());
+        }
+        if !gaps.all_marked_seen() {
+            todo.push(match self.suggested_camera() {
+                Some(c) => format!("set these keys of its [camera], which then sees it whole: {c}"),
+                None => {
+                    let (x0, x1, y0, y1) = self.extent();
+                    format!(
+                        "give it larger markers (camera.marker_size_m): no one overhead camera \
+                         (at most 8.3 megapixels, 100 m up) shows its {:.0} m × {:.0} m with \
+                         markers of {} m at {SUGGEST_MARKER_PX} pixels across",
+                        x1 - x0,
+                        y1 - y0,
+                        self.camera.marker_size
+                    )
+                }
+            });
+        }
+        format!(
+            "Run it with --localization truth, or {}",
+            todo.join(", and ")
+        )
+    }
+
+    /// The floor the run needs seen (m): every robot's start and reference path
+    /// and every round obstacle, with each marker's reach and
+    /// [`SUGGEST_MARGIN_M`] around them: (x min, x max, y min, y max).
+    pub fn extent(&self) -> (f64, f64, f64, f64) {
+        let mut b = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        let mut add = |p: Vec2| b = (b.0.min(p.x), b.1.max(p.x), b.2.min(p.y), b.3.max(p.y));
+        let spans = self.path_spans();
+        for (i, r) in self.robots.iter().enumerate() {
+            add(r.start.position());
+            let (t0, t1, step) = spans[r.group];
+            for t in samples(t0, t1, step) {
+                add(self.reference(i, t).position);
+            }
+        }
+        for o in &self.obstacles {
+            if let Obstacle::Circle { center, .. } = o.shape {
+                add(center);
+            }
+        }
+        let m = self.camera.marker_size / std::f64::consts::SQRT_2 + SUGGEST_MARGIN_M;
+        (b.0 - m, b.1 + m, b.2 - m, b.3 + m)
+    }
+
+    /// An overhead camera that sees the whole run (`extent`), or `None` when no
+    /// image of at most [`SUGGEST_MAX_PIXELS`] (8192 a side) from at most 100 m up
+    /// shows its markers at [`SUGGEST_MARKER_PX`] across: looking straight down on the middle of the
+    /// extent, the image's sides in its proportions, at least as many pixels as the
+    /// scenario's camera has, with its field of view, lens, markers and sensor,
+    /// raised until the whole run is in view.
+    pub fn suggested_camera(&self) -> Option<SuggestedCamera> {
+        let (x0, x1, y0, y1) = self.extent();
+        let (ex, ey) = ((x1 - x0).max(0.5), (y1 - y0).max(0.5));
         let spec = &self.camera;
-        let seen = |p: Vec2| marker_in_view(spec, p, EDGE_PX);
-        let mut g = VisionGaps::default();
-        // Each group's span of the run (s) and its sampling step.
-        let spans: Vec<(f64, f64, f64)> = self
-            .groups
+        let cam = &spec.camera;
+        let ms = spec.marker_size;
+        // Pixels per metre on the markers' plane: enough for the markers, and
+        // no fewer pixels than the scenario's camera has; more while a marker at
+        // the extent's edge would be smaller than SUGGEST_EDGE_MARKER_PX.
+        let have = f64::from(cam.width) * f64::from(cam.height);
+        let area = ex.max(ey) * ex.min(ey).max(ex.max(ey) / MAX_ASPECT);
+        let ppm0 = (SUGGEST_MARKER_PX / ms).max((have / area).sqrt());
+        // The image's width along the extent's longer side (yaw 90°: along y),
+        // and no wider than 3:1, as cameras are made.
+        let (long, short, yaw) = if ey > ex {
+            (ey, ex, 90.0)
+        } else {
+            (ex, ey, 0.0)
+        };
+        let short = short.max(long / MAX_ASPECT);
+        let i = &cam.intrinsics;
+        let half_fov = (f64::from(cam.width) / 2.0 / i.fx).atan();
+        let centre = Vec2::new((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        // Where a marker is smallest: the extent's corners and sides' middles.
+        let rim: Vec<Vec2> = [(x0, y0), (x1, y0), (x0, y1), (x1, y1)]
+            .into_iter()
+            .chain([
+                (centre.x, y0),
+                (centre.x, y1),
+                (x0, centre.y),
+                (x1, centre.y),
+            ])
+            .map(|(x, y)| Vec2::new(x, y))
+            .collect();
+        for grow in 0..16 {
+            let ppm = ppm0 * 1.1f64.powi(grow);
+            let side = |e: f64| ((e * ppm / 16.0).ceil() * 16.0).max(16.0);
+            let (w, h) = (side(long), side(short));
+            if w * h > SUGGEST_MAX_PIXELS || w > 8192.0 || h > 8192.0 {
+                return None;
+            }
+            let mut entry = CameraEntry {
+                width: w as u32,
+                height: h as u32,
+                fps: spec.fps,
+                hfov_deg: (2.0 * half_fov).to_degrees(),
+                k1: i.k1,
+                k2: i.k2,
+                position: [round2(centre.x), round2(centre.y)],
+                height_m: 0.0,
+                yaw_deg: yaw,
+                marker_size_m: ms,
+                marker_height_m: spec.marker_height,
+                noise: spec.noise,
+                exposure_s: spec.exposure,
+                ..CameraEntry::default()
+            };
+            // The distance that fits the extent's width in the image's, on the
+            // markers' plane; then higher by 5 % while anything is out of view.
+            let mut d = (long / 2.0) / half_fov.tan();
+            let mut under = None;
+            for _ in 0..40 {
+                entry.height_m = round2(d + spec.marker_height);
+                let Ok(u) = entry.check() else {
+                    return None;
+                };
+                if self.gaps_under(&u).all_marked_seen() {
+                    under = Some(u);
+                    break;
+                }
+                d *= 1.05;
+            }
+            let under = under?;
+            let at_centre = marker_px_at(&under, centre)?;
+            let smallest = rim
+                .iter()
+                .filter_map(|&p| marker_px_at(&under, p))
+                .fold(at_centre, f64::min);
+            if smallest >= SUGGEST_EDGE_MARKER_PX {
+                return Some(SuggestedCamera {
+                    entry,
+                    marker_px: (smallest, at_centre),
+                });
+            }
+        }
+        None
+    }
+
+    /// Each group's span of the run (s) and the step its path is sampled at.
+    fn path_spans(&self) -> Vec<(f64, f64, f64)> {
+        self.groups
             .iter()
             .map(|grp| {
                 let t0 = grp.start_time.clamp(0.0, self.duration);
@@ -125,7 +284,23 @@ impl Scenario {
                 let step = PATH_STEP.min(by_move).max((t1 - t0) / MAX_SAMPLES);
                 (t0, t1, step)
             })
-            .collect();
+            .collect()
+    }
+
+    /// What the scenario's camera cannot localize: markers missing, robots that
+    /// start out of the image or whose reference leaves it, round obstacles out
+    /// of it. A group's path is sampled from its start until it ends or the run
+    /// does, every 0.25 s or every 5 cm of its virtual center's walk if shorter,
+    /// but at most 20 000 times.
+    pub fn vision_gaps(&self) -> VisionGaps {
+        self.gaps_under(&self.camera)
+    }
+
+    /// [`Scenario::vision_gaps`] under another camera.
+    pub fn gaps_under(&self, spec: &CameraSpec) -> VisionGaps {
+        let seen = |p: Vec2| marker_in_view(spec, p, EDGE_PX);
+        let mut g = VisionGaps::default();
+        let spans = self.path_spans();
         for (i, r) in self.robots.iter().enumerate() {
             if r.marker.is_none() {
                 g.robots_unmarked.push(r.id);
@@ -136,10 +311,7 @@ impl Scenario {
                 continue; // named once
             }
             let (t0, t1, step) = spans[r.group];
-            let samples = ((t1 - t0) / step).ceil() as usize;
-            let first_out = (0..=samples)
-                .map(|k| (t0 + k as f64 * step).min(t1))
-                .find(|&t| !seen(self.reference(i, t).position));
+            let first_out = samples(t0, t1, step).find(|&t| !seen(self.reference(i, t).position));
             if let Some(t) = first_out {
                 g.paths_unseen.push((r.id, t));
             }
@@ -174,6 +346,58 @@ impl Scenario {
             )
         });
         g
+    }
+}
+
+/// The instants from `t0` to `t1` (both in), `step` apart.
+fn samples(t0: f64, t1: f64, step: f64) -> impl Iterator<Item = f64> {
+    let n = ((t1 - t0) / step).ceil() as usize;
+    (0..=n).map(move |k| (t0 + k as f64 * step).min(t1))
+}
+
+fn round2(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
+}
+
+/// A camera [`Scenario::suggested_camera`] found, and a marker's size under it
+/// (pixels across): the smallest at the edge of the run's floor, and at its centre.
+#[derive(Debug, Clone)]
+pub struct SuggestedCamera {
+    pub entry: CameraEntry,
+    pub marker_px: (f64, f64),
+}
+
+/// A marker's size (pixels across, the shorter of its two sides laid along x and
+/// y) at `p` under `spec`, if the image shows all of it.
+fn marker_px_at(spec: &CameraSpec, p: Vec2) -> Option<f64> {
+    let half = spec.marker_size / 2.0;
+    let px = |q: Vec2| spec.camera.seen_at(q, spec.marker_height, 0.0);
+    let span = |a: Vec2, b: Vec2| -> Option<f64> {
+        let ((u0, v0), (u1, v1)) = (px(p - a)?, px(p + b)?);
+        Some(((u1 - u0).powi(2) + (v1 - v0).powi(2)).sqrt())
+    };
+    let (dx, dy) = (Vec2::new(half, 0.0), Vec2::new(0.0, half));
+    Some(span(dx, dx)?.min(span(dy, dy)?))
+}
+
+impl fmt::Display for SuggestedCamera {
+    /// The keys that differ from the defaults', as `key = value` pairs.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let e = &self.entry;
+        let d = CameraEntry::default();
+        write!(
+            f,
+            "width = {}, height = {}, position = [{:.2}, {:.2}], height_m = {:.2}",
+            e.width, e.height, e.position[0], e.position[1], e.height_m
+        )?;
+        if (e.hfov_deg - d.hfov_deg).abs() > 1e-6 {
+            write!(f, ", hfov_deg = {:.1}", e.hfov_deg)?;
+        }
+        if e.yaw_deg != d.yaw_deg {
+            write!(f, ", yaw_deg = {:.0}", e.yaw_deg)?;
+        }
+        let (edge, centre) = self.marker_px;
+        write!(f, " (markers {edge:.0}–{centre:.0} pixels across)")
     }
 }
 
@@ -273,6 +497,7 @@ mod tests {
 
     const PAPER: &str = include_str!("../../deploy/scenarios/paper-fig10.toml");
     const HALL: &str = include_str!("../../deploy/scenarios/hall-100.toml");
+    const CROSSING: &str = include_str!("../../deploy/scenarios/crossing.toml");
 
     fn scenario(text: &str) -> Scenario {
         Scenario::from_toml_str(text, "test").expect("scenario")
@@ -286,6 +511,21 @@ mod tests {
         assert_eq!(s.vision_refusal(), None);
         let (x0, x1, y0, y1) = g.view.expect("a view");
         assert!(x0 < -0.5 && x1 > 7.5 && y0 < -1.0 && y1 > 2.5, "{g:?}");
+    }
+
+    #[test]
+    fn the_crossing_is_seen_whole_by_its_own_camera() {
+        let s = scenario(CROSSING);
+        let g = s.vision_gaps();
+        assert!(g.is_empty(), "{g}");
+        let (x0, x1, y0, y1) = g.view.expect("a view");
+        // Half a metre and more beyond the ends of both walks (x = 9.8 m, y = 9.8 m).
+        assert!(x0 < -0.5 && x1 > 10.5 && y0 < -0.5 && y1 > 10.5, "{g:?}");
+        // Without its `[camera]` the default one, over the paper's floor, loses
+        // both formations.
+        let mut plain = s.clone();
+        plain.camera = scenario(PAPER).camera;
+        assert!(!plain.vision_gaps().is_empty());
     }
 
     #[test]
@@ -316,13 +556,11 @@ mod tests {
         assert_eq!(
             refusal,
             format!(
-                "--localization vision cannot follow hall-100: {g}. {} (README, Vision)",
-                g.advice()
+                "--localization vision cannot follow hall-100: {g}. Run it with \
+                 --localization truth: DICT_4X4_50's 50 markers cannot mark its 104 robots and \
+                 round obstacles (README, Vision)"
             )
         );
-        assert!(g
-            .advice()
-            .contains("cannot mark its 104 robots and round obstacles"));
     }
 
     #[test]
@@ -334,9 +572,12 @@ mod tests {
         assert_eq!(g.starts_unseen, [4]);
         assert!(g.paths_unseen.is_empty(), "{g:?}");
         assert!(g.to_string().starts_with("robot 4 starts out of"), "{g}");
-        assert!(g
-            .advice()
-            .contains("give every robot and round obstacle a marker"));
+        let advice = s.vision_advice(&g);
+        assert!(
+            advice
+                .starts_with("Run it with --localization truth, or set these keys of its [camera]"),
+            "{advice}"
+        );
 
         let mut s = scenario(PAPER);
         s.robots[0].marker = None;
@@ -357,9 +598,28 @@ mod tests {
             g.starts_unseen.is_empty() && g.paths_unseen.is_empty(),
             "{g:?}"
         );
+        let advice = s.vision_advice(&g);
+        assert!(
+            advice.contains(
+                "or give every robot and round obstacle a marker (`marker`), and set these keys"
+            ),
+            "{advice}"
+        );
         let o = s.obstacles.iter_mut().find(|o| o.id == id).expect("it");
         o.marker = None;
-        assert_eq!(s.vision_gaps().obstacles_unmarked, [id]);
+        let g = s.vision_gaps();
+        assert_eq!(g.obstacles_unmarked, [id]);
+        // Marked where they are, all would be seen: only the markers are asked for.
+        let o = s.obstacles.iter_mut().find(|o| o.id == id).expect("it");
+        o.shape = Obstacle::Circle {
+            center: Vec2::new(2.0, 0.6),
+            radius: 0.15,
+        };
+        assert_eq!(
+            s.vision_advice(&s.vision_gaps()),
+            "Run it with --localization truth, or give every robot and round obstacle a \
+             marker (`marker`)"
+        );
 
         // A marker bigger than the image is nowhere wholly in it.
         let mut s = scenario(PAPER);
@@ -413,6 +673,77 @@ mod tests {
                 .contains("the reference of robot 4 leaves the camera's image (the first at t = "),
             "{g}"
         );
+    }
+
+    /// The scenario under the suggested camera: all seen, markers big enough.
+    fn seen_under_suggestion(s: &Scenario) -> SuggestedCamera {
+        let c = s.suggested_camera().expect("a camera");
+        let spec = c.entry.check().expect("a valid camera");
+        let g = s.gaps_under(&spec);
+        assert!(g.is_empty(), "{g} under {c}");
+        assert!(c.marker_px.1 >= SUGGEST_MARKER_PX - 0.5, "{c}");
+        assert!(c.marker_px.0 >= SUGGEST_EDGE_MARKER_PX, "{c}");
+        assert!(c.marker_px.0 <= c.marker_px.1, "{c}");
+        eprintln!("SUGGESTED {} : {c}", s.name);
+        c
+    }
+
+    #[test]
+    fn a_camera_that_sees_the_run_whole_is_suggested() {
+        // The crossing under the paper's camera: a square image over its middle.
+        let mut s = scenario(CROSSING);
+        s.camera = scenario(PAPER).camera;
+        assert!(!s.vision_gaps().is_empty());
+        let c = seen_under_suggestion(&s);
+        assert!((c.entry.position[0] - 5.0).abs() < 0.1, "{c}");
+        assert!((c.entry.position[1] - 5.0).abs() < 0.1, "{c}");
+        assert_eq!(c.entry.width, c.entry.height, "{c}");
+        let refusal = s.vision_refusal().expect("refused");
+        assert!(
+            refusal.ends_with(&format!(
+                "Run it with --localization truth, or set these keys of its [camera], which \
+                 then sees it whole: {c} (README, Vision)"
+            )),
+            "{refusal}"
+        );
+        // R4 walking on west out of the paper's image: a wider view, as wide as
+        // its walk (x from -9 to 7.2 m) and no narrower than the paper's floor.
+        let s = scenario(&PAPER.replace("waypoints = [[0.0, 0.6]]", "waypoints = [[-9.0, 0.6]]"));
+        let c = seen_under_suggestion(&s);
+        assert!(c.entry.width > c.entry.height, "{c}");
+        assert!(c.entry.width <= 3 * c.entry.height + 16, "{c}");
+        assert_eq!(c.entry.yaw_deg, 0.0);
+        // A walk along y: the image's width laid along it.
+        let s = scenario(&PAPER.replace("waypoints = [[0.0, 0.6]]", "waypoints = [[7.18, 12.0]]"));
+        let c = seen_under_suggestion(&s);
+        assert_eq!(c.entry.yaw_deg, 90.0, "{c}");
+        assert!(c.to_string().contains("yaw_deg = 90"), "{c}");
+    }
+
+    #[test]
+    fn no_camera_is_suggested_for_a_floor_too_big_for_its_markers() {
+        // R4 walks 300 m (in a run long enough): at 16 pixels to a 0.16 m marker
+        // that is 30 000 pixels.
+        let text = PAPER
+            .replace("waypoints = [[0.0, 0.6]]", "waypoints = [[-300.0, 0.6]]")
+            .replace("duration = 150.0", "duration = 4000.0");
+        let s = scenario(&text);
+        assert!(s.suggested_camera().is_none());
+        let refusal = s.vision_refusal().expect("refused");
+        assert!(
+            refusal
+                .contains("no one overhead camera (at most 8.3 megapixels, 100 m up) shows its 3"),
+            "{refusal}"
+        );
+        assert!(refusal.contains("camera.marker_size_m"), "{refusal}");
+        // A walk of 60 m: a 3:1 image of 6 800 × 2 300 pixels would be needed;
+        // with markers of 0.5 m a third of that.
+        let text = text.replace("waypoints = [[-300.0, 0.6]]", "waypoints = [[-60.0, 0.6]]");
+        let mut s = scenario(&text);
+        assert!(s.suggested_camera().is_none());
+        s.camera.marker_size = 0.5;
+        let c = seen_under_suggestion(&s);
+        assert!(c.entry.width <= 3 * c.entry.height + 16, "{c}");
     }
 
     #[test]

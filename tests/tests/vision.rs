@@ -327,15 +327,17 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
 }
 
-/// `lab up --localization vision`: the paper's run with poses from pixels meets the
-/// paper acceptance, and its report scores vision against the truth.
-#[test]
-fn lab_up_with_vision_meets_the_paper_acceptance() {
-    let out = scratch("lab-vision");
+/// Runs `lab up --localization vision --time-scale 2` on a shipped scenario to its
+/// end, expects it to succeed and to have scored vision against the truth as a
+/// camera that sees everyone does (poses within 1 cm and 2° RMS, at least 99 % of
+/// the robots in view found, no false positive, nobody out of view); returns the
+/// report.
+fn lab_up_with_vision(file: &str, name: &str) -> serde_json::Value {
+    let out = scratch(name);
     let status = std::process::Command::new(binary("lab"))
         .args(["up", "--localization", "vision", "--time-scale", "2"])
         .arg("--scenario")
-        .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
+        .arg(workspace().join("deploy/scenarios").join(file))
         .arg("--out")
         .arg(&out)
         .stdout(
@@ -365,5 +367,36 @@ fn lab_up_with_vision_meets_the_paper_acceptance() {
     assert!(f("heading_rms_deg") <= 2.0, "{v}");
     assert!(f("detection_rate") >= 0.99, "{v}");
     assert_eq!(f("false_positives"), 0.0, "{v}");
+    assert_eq!(v["out_of_view"], serde_json::json!([]), "{v}");
+    report
+}
+
+/// `lab up --localization vision`: the paper's run with poses from pixels meets the
+/// paper acceptance, and its report scores vision against the truth.
+#[test]
+fn lab_up_with_vision_meets_the_paper_acceptance() {
+    let report = lab_up_with_vision("paper-fig10.toml", "lab-vision");
     assert_paper_acceptance(&report);
+}
+
+/// `lab up --localization vision` on the crossing, under the scenario's own square
+/// camera (1200 × 1200 from 6 m up): both formations are followed from pixels all
+/// the way, pass each other without touching and reach their goals.
+#[test]
+fn lab_up_with_vision_follows_the_crossing_under_its_own_camera() {
+    let report = lab_up_with_vision("crossing.toml", "lab-vision-crossing");
+    let robots = report["robots"].as_array().expect("robots");
+    assert_eq!(robots.len(), 6);
+    for r in robots {
+        assert_eq!(r["reached"], true, "{r}");
+    }
+    for g in report["groups"].as_array().expect("groups") {
+        let rms = g["formation_rms_final_m"].as_f64().unwrap_or(f64::MAX);
+        assert!(rms <= 0.05, "{}: final formation RMS {rms} m", g["name"]);
+    }
+    assert_eq!(
+        report["body_overlaps"]["total"], 0,
+        "{}",
+        report["body_overlaps"]
+    );
 }
