@@ -278,14 +278,14 @@ pub fn summary(r: &Report) -> String {
                 .out_of_view
                 .iter()
                 .map(|o| {
-                    format!(
-                        "R{} in {} frame{}, t = {:.1}–{:.1} s",
-                        o.id,
-                        o.frames,
-                        if o.frames == 1 { "" } else { "s" },
-                        o.first_s,
-                        o.last_s
-                    )
+                    if o.frames == 1 {
+                        format!("R{} in 1 frame, at t = {:.1} s", o.id, o.first_s)
+                    } else {
+                        format!(
+                            "R{} in {} frames between t = {:.1} and {:.1} s",
+                            o.id, o.frames, o.first_s, o.last_s
+                        )
+                    }
                 })
                 .collect();
             s.push_str(&format!(
@@ -339,8 +339,8 @@ mod tests {
         assert!(
             s.contains(
                 "out of the camera's view (not seen there; an agent stops a robot not seen for \
-                 its --pose-timeout, 0.5 s by default): R1 in 14 frames, t = 12.3–13.6 s; R2 in \
-                 1 frame, t = 20.0–20.0 s\n"
+                 its --pose-timeout, 0.5 s by default): R1 in 14 frames between t = 12.3 and 13.6 s; \
+                 R2 in 1 frame, at t = 20.0 s\n"
             ),
             "{s}"
         );

@@ -7,6 +7,7 @@
 
 use std::fmt;
 
+use crate::error::ConfigError;
 use crate::geometry::Vec2;
 use crate::scenario::{CameraEntry, CameraSpec, Scenario, MARKER_IDS};
 use crate::social_force::Obstacle;
@@ -27,8 +28,8 @@ const MAX_SAMPLES: f64 = 20_000.0;
 /// image's centre: vlm-server finds the default markers at 11 px (640×480) in
 /// 98 % of frames and all of them at 23 px (1280×720).
 pub const SUGGEST_MARKER_PX: f64 = 16.0;
-/// …and at least this many at the edge of the floor the run needs, where the
-/// view is oblique and the lens's barrel shrinks it.
+/// …and at least this many at the edges of the floor the run walks, where the
+/// lens's barrel shrinks it.
 pub const SUGGEST_EDGE_MARKER_PX: f64 = 12.0;
 /// The most pixels a suggested camera has: 3840 × 2160's, 8.3 megapixels.
 pub const SUGGEST_MAX_PIXELS: f64 = 3840.0 * 2160.0;
@@ -124,20 +125,19 @@ impl Scenario {
         if !(gaps.robots_unmarked.is_empty() && gaps.obstacles_unmarked.is_empty()) {
             todo.push("give every robot and round obstacle a marker (`marker`)".to_string());
         }
-        if !gaps.all_marked_seen() {
+        if !self.all_marked().vision_gaps().is_empty() {
             todo.push(match self.suggested_camera() {
-                Some(c) => format!("set these keys of its [camera], which then sees it whole: {c}"),
-                None => {
-                    let (x0, x1, y0, y1) = self.extent();
-                    format!(
-                        "give it larger markers (camera.marker_size_m): no one overhead camera \
-                         (at most 8.3 megapixels, 100 m up) shows its {:.0} m × {:.0} m with \
-                         markers of {} m at {SUGGEST_MARKER_PX} pixels across",
-                        x1 - x0,
-                        y1 - y0,
-                        self.camera.marker_size
-                    )
-                }
+                Ok(c) => format!("set these keys of its [camera], which then sees it whole: {c}"),
+                Err(NoCamera::TooBig { floor_m: (fx, fy) }) => format!(
+                    "give it larger markers (camera.marker_size_m): no one overhead camera (at \
+                     most 8.3 megapixels, 100 m up) shows its {fx:.0} m × {fy:.0} m with \
+                     markers of {} m at {SUGGEST_MARKER_PX} pixels across",
+                    self.camera.marker_size
+                ),
+                Err(NoCamera::Lens) => "give it a camera that sees it whole (its lens's \
+                     distortion, camera.k1 and k2, folds over an image shaped to the run's \
+                     floor)"
+                    .to_string(),
             });
         }
         format!(
@@ -146,9 +146,9 @@ impl Scenario {
         )
     }
 
-    /// The floor the run needs seen (m): every robot's start and reference path
-    /// and every round obstacle, with each marker's reach and
-    /// [`SUGGEST_MARGIN_M`] around them: (x min, x max, y min, y max).
+    /// The floor the run walks (m): the box around every robot's start and
+    /// reference path and every round obstacle's centre: (x min, x max, y min,
+    /// y max).
     pub fn extent(&self) -> (f64, f64, f64, f64) {
         let mut b = (
             f64::INFINITY,
@@ -170,40 +170,42 @@ impl Scenario {
                 add(center);
             }
         }
-        let m = self.camera.marker_size / std::f64::consts::SQRT_2 + SUGGEST_MARGIN_M;
-        (b.0 - m, b.1 + m, b.2 - m, b.3 + m)
+        b
     }
 
-    /// An overhead camera that sees the whole run (`extent`), or `None` when no
-    /// image of at most [`SUGGEST_MAX_PIXELS`] (8192 a side) from at most 100 m up
-    /// shows its markers at [`SUGGEST_MARKER_PX`] across: looking straight down on the middle of the
-    /// extent, the image's sides in its proportions, at least as many pixels as the
-    /// scenario's camera has, with its field of view, lens, markers and sensor,
-    /// raised until the whole run is in view.
-    pub fn suggested_camera(&self) -> Option<SuggestedCamera> {
-        let (x0, x1, y0, y1) = self.extent();
-        let (ex, ey) = ((x1 - x0).max(0.5), (y1 - y0).max(0.5));
+    /// The scenario with a marker (id 0) on every robot and round obstacle that
+    /// wears none: what a camera must see once they are given theirs.
+    fn all_marked(&self) -> Scenario {
+        let mut all = self.clone();
+        for r in all.robots.iter_mut().filter(|r| r.marker.is_none()) {
+            r.marker = Some(0);
+        }
+        for o in all.obstacles.iter_mut().filter(|o| o.marker.is_none()) {
+            o.marker = Some(0);
+        }
+        all
+    }
+
+    /// An overhead camera that sees the whole run, every robot and round
+    /// obstacle as if each wore a marker: looking straight down on the middle of
+    /// the floor it walks ([`Scenario::extent`], with each marker's reach and
+    /// [`SUGGEST_MARGIN_M`] around it), the image's width along that floor's
+    /// longer side and no wider than 3:1, at least as many pixels as the
+    /// scenario's camera has (up to [`SUGGEST_MAX_PIXELS`]), with its field of
+    /// view, lens, markers and sensor; raised until the whole run is in view, and
+    /// given more pixels until a marker is [`SUGGEST_MARKER_PX`] across at the
+    /// centre and [`SUGGEST_EDGE_MARKER_PX`] at the walked floor's edges.
+    pub fn suggested_camera(&self) -> Result<SuggestedCamera, NoCamera> {
+        let all = self.all_marked();
         let spec = &self.camera;
         let cam = &spec.camera;
         let ms = spec.marker_size;
-        // Pixels per metre on the markers' plane: enough for the markers, and
-        // no fewer pixels than the scenario's camera has; more while a marker at
-        // the extent's edge would be smaller than SUGGEST_EDGE_MARKER_PX.
-        let have = f64::from(cam.width) * f64::from(cam.height);
-        let area = ex.max(ey) * ex.min(ey).max(ex.max(ey) / MAX_ASPECT);
-        let ppm0 = (SUGGEST_MARKER_PX / ms).max((have / area).sqrt());
-        // The image's width along the extent's longer side (yaw 90°: along y),
-        // and no wider than 3:1, as cameras are made.
-        let (long, short, yaw) = if ey > ex {
-            (ey, ex, 90.0)
-        } else {
-            (ex, ey, 0.0)
-        };
-        let short = short.max(long / MAX_ASPECT);
-        let i = &cam.intrinsics;
-        let half_fov = (f64::from(cam.width) / 2.0 / i.fx).atan();
+        let (x0, x1, y0, y1) = self.extent();
+        let m = ms / std::f64::consts::SQRT_2 + SUGGEST_MARGIN_M;
+        let (ex, ey) = (x1 - x0 + 2.0 * m, y1 - y0 + 2.0 * m);
+        let too_big = NoCamera::TooBig { floor_m: (ex, ey) };
         let centre = Vec2::new((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-        // Where a marker is smallest: the extent's corners and sides' middles.
+        // Where a marker is smallest: the walked floor's corners and sides' middles.
         let rim: Vec<Vec2> = [(x0, y0), (x1, y0), (x0, y1), (x1, y1)]
             .into_iter()
             .chain([
@@ -214,18 +216,38 @@ impl Scenario {
             ])
             .map(|(x, y)| Vec2::new(x, y))
             .collect();
+        // The image's width along the longer side (yaw 90°: along y), and no
+        // wider than 3:1, as cameras are made.
+        let (long, short, yaw) = if ey > ex {
+            (ey, ex, 90.0)
+        } else {
+            (ex, ey, 0.0)
+        };
+        let short = short.max(long / MAX_ASPECT);
+        let have = (f64::from(cam.width) * f64::from(cam.height)).min(SUGGEST_MAX_PIXELS);
+        let ppm0 = (SUGGEST_MARKER_PX / ms).max((have / (long * short)).sqrt());
+        let i = &cam.intrinsics;
+        let hfov_deg = (2.0 * (f64::from(cam.width) / 2.0 / i.fx).atan())
+            .to_degrees()
+            .min(150.0);
+        let half_fov = (hfov_deg / 2.0).to_radians();
+        // The distance that fits the floor's width in the image's, on the markers'
+        // plane; raised by 5 % while anything is out of view (and kept as the
+        // pixels grow: the view's footprint hardly depends on them).
+        let mut d = (long / 2.0) / half_fov.tan();
+        let lowest = (spec.marker_height + 0.1).max(0.5);
         for grow in 0..16 {
             let ppm = ppm0 * 1.1f64.powi(grow);
             let side = |e: f64| ((e * ppm / 16.0).ceil() * 16.0).max(16.0);
             let (w, h) = (side(long), side(short));
             if w * h > SUGGEST_MAX_PIXELS || w > 8192.0 || h > 8192.0 {
-                return None;
+                return Err(too_big);
             }
             let mut entry = CameraEntry {
                 width: w as u32,
                 height: h as u32,
                 fps: spec.fps,
-                hfov_deg: (2.0 * half_fov).to_degrees(),
+                hfov_deg,
                 k1: i.k1,
                 k2: i.k2,
                 position: [round2(centre.x), round2(centre.y)],
@@ -237,35 +259,35 @@ impl Scenario {
                 exposure_s: spec.exposure,
                 ..CameraEntry::default()
             };
-            // The distance that fits the extent's width in the image's, on the
-            // markers' plane; then higher by 5 % while anything is out of view.
-            let mut d = (long / 2.0) / half_fov.tan();
             let mut under = None;
             for _ in 0..40 {
-                entry.height_m = round2(d + spec.marker_height);
-                let Ok(u) = entry.check() else {
-                    return None;
-                };
-                if self.gaps_under(&u).all_marked_seen() {
+                entry.height_m = round2(d + spec.marker_height).max(lowest);
+                let u = entry.check().map_err(|e| match e {
+                    ConfigError::Invalid { .. } => NoCamera::Lens,
+                    _ => too_big,
+                })?;
+                if all.gaps_under(&u).is_empty() {
                     under = Some(u);
                     break;
                 }
                 d *= 1.05;
             }
-            let under = under?;
-            let at_centre = marker_px_at(&under, centre)?;
+            let under = under.ok_or(too_big)?;
+            // The rim's points the image shows whole (a corner of the box may lie
+            // beyond a lens's pincushion where no robot walks).
+            let at_centre = marker_px_at(&under, centre).unwrap_or(0.0);
             let smallest = rim
                 .iter()
                 .filter_map(|&p| marker_px_at(&under, p))
                 .fold(at_centre, f64::min);
-            if smallest >= SUGGEST_EDGE_MARKER_PX {
-                return Some(SuggestedCamera {
+            if smallest >= SUGGEST_EDGE_MARKER_PX && at_centre >= SUGGEST_MARKER_PX {
+                return Ok(SuggestedCamera {
                     entry,
                     marker_px: (smallest, at_centre),
                 });
             }
         }
-        None
+        Err(too_big)
     }
 
     /// Each group's span of the run (s) and the step its path is sampled at.
@@ -355,8 +377,19 @@ fn samples(t0: f64, t1: f64, step: f64) -> impl Iterator<Item = f64> {
     (0..=n).map(move |k| (t0 + k as f64 * step).min(t1))
 }
 
+/// `x` to 0.01, never -0.
 fn round2(x: f64) -> f64 {
-    (x * 100.0).round() / 100.0
+    (x * 100.0).round() / 100.0 + 0.0
+}
+
+/// Why [`Scenario::suggested_camera`] found none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NoCamera {
+    /// No image within the limits shows the markers big enough over this floor
+    /// (m, with the margins).
+    TooBig { floor_m: (f64, f64) },
+    /// The scenario's lens folds over an image of the shape the floor needs.
+    Lens,
 }
 
 /// A camera [`Scenario::suggested_camera`] found, and a marker's size under it
@@ -381,23 +414,18 @@ fn marker_px_at(spec: &CameraSpec, p: Vec2) -> Option<f64> {
 }
 
 impl fmt::Display for SuggestedCamera {
-    /// The keys that differ from the defaults', as `key = value` pairs.
+    /// Every key of the camera's placement and image, as `key = value` pairs (the
+    /// lens, markers and sensor are the scenario's own).
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let e = &self.entry;
-        let d = CameraEntry::default();
+        let (edge, centre) = self.marker_px;
         write!(
             f,
-            "width = {}, height = {}, position = [{:.2}, {:.2}], height_m = {:.2}",
-            e.width, e.height, e.position[0], e.position[1], e.height_m
-        )?;
-        if (e.hfov_deg - d.hfov_deg).abs() > 1e-6 {
-            write!(f, ", hfov_deg = {:.1}", e.hfov_deg)?;
-        }
-        if e.yaw_deg != d.yaw_deg {
-            write!(f, ", yaw_deg = {:.0}", e.yaw_deg)?;
-        }
-        let (edge, centre) = self.marker_px;
-        write!(f, " (markers {edge:.0}–{centre:.0} pixels across)")
+            "width = {}, height = {}, hfov_deg = {:.1}, position = [{:.2}, {:.2}], \
+             height_m = {:.2}, yaw_deg = {:.0}, and no fx, fy, cx or cy (markers \
+             {edge:.0}–{centre:.0} pixels across)",
+            e.width, e.height, e.hfov_deg, e.position[0], e.position[1], e.height_m, e.yaw_deg
+        )
     }
 }
 
@@ -519,8 +547,15 @@ mod tests {
         let g = s.vision_gaps();
         assert!(g.is_empty(), "{g}");
         let (x0, x1, y0, y1) = g.view.expect("a view");
-        // Half a metre and more beyond the ends of both walks (x = 9.8 m, y = 9.8 m).
         assert!(x0 < -0.5 && x1 > 10.5 && y0 < -0.5 && y1 > 10.5, "{g:?}");
+        // Where it reaches least, at its sides' middles: more than half a metre
+        // beyond both walks (from x, y = 0 to 9.8 m).
+        let (cam, h) = (&s.camera.camera, s.camera.marker_height);
+        let at = |u: f64, v: f64| cam.unproject_to_plane(u, v, h).expect("on the floor");
+        let (left, right) = (at(0.0, 600.0), at(1200.0, 600.0));
+        let (top, bottom) = (at(600.0, 0.0), at(600.0, 1200.0));
+        assert!(left.x < -0.5 && right.x > 10.3, "{left:?} {right:?}");
+        assert!(bottom.y < -0.5 && top.y > 10.3, "{top:?} {bottom:?}");
         // Without its `[camera]` the default one, over the paper's floor, loses
         // both formations.
         let mut plain = s.clone();
@@ -679,12 +714,28 @@ mod tests {
     fn seen_under_suggestion(s: &Scenario) -> SuggestedCamera {
         let c = s.suggested_camera().expect("a camera");
         let spec = c.entry.check().expect("a valid camera");
-        let g = s.gaps_under(&spec);
+        let g = s.all_marked().gaps_under(&spec);
         assert!(g.is_empty(), "{g} under {c}");
-        assert!(c.marker_px.1 >= SUGGEST_MARKER_PX - 0.5, "{c}");
-        assert!(c.marker_px.0 >= SUGGEST_EDGE_MARKER_PX, "{c}");
-        assert!(c.marker_px.0 <= c.marker_px.1, "{c}");
-        eprintln!("SUGGESTED {} : {c}", s.name);
+        // At the centre a marker spans its side times the focal length over its
+        // distance: the figure the message gives.
+        let at_centre =
+            spec.marker_size * spec.camera.intrinsics.fx / (c.entry.height_m - spec.marker_height);
+        assert!(
+            (at_centre - c.marker_px.1).abs() < 0.5,
+            "{at_centre} px: {c}"
+        );
+        assert!(c.marker_px.1 >= SUGGEST_MARKER_PX, "{c}");
+        for key in [
+            "width = ",
+            "height = ",
+            "hfov_deg = ",
+            "position = [",
+            "height_m = ",
+        ] {
+            assert!(c.to_string().contains(key), "{key}: {c}");
+        }
+        assert!(c.to_string().contains("yaw_deg = "), "{c}");
+        assert!(c.to_string().contains("and no fx, fy, cx or cy"), "{c}");
         c
     }
 
@@ -721,6 +772,57 @@ mod tests {
     }
 
     #[test]
+    fn the_suggestion_replaces_the_scenarios_placement_and_judges_the_unmarked_too() {
+        // A camera of the user's own, turned 45° and with its own focal length:
+        // the suggestion lays its image along the floor (yaw 0, the field of view
+        // of the user's lens across its width) and says to drop fx, fy, cx, cy.
+        let text = CROSSING.replace(
+            "height_m = 6.0",
+            "height_m = 3.0\nyaw_deg = 45.0\nfx = 700.0\nfy = 700.0\ncx = 600.0\ncy = 600.0",
+        );
+        let s = scenario(&text);
+        assert!(!s.vision_gaps().is_empty());
+        let c = seen_under_suggestion(&s);
+        assert_eq!(c.entry.yaw_deg, 0.0);
+        assert!(c.entry.fx.is_none() && c.entry.cx.is_none(), "{c:?}");
+        let hfov = 2.0 * (600.0f64 / 700.0).atan().to_degrees();
+        assert!((c.entry.hfov_deg - hfov).abs() < 1e-9, "{c}");
+        // Robot 6 without a marker, and the paper's camera: the advice asks for
+        // its marker and for a camera that also sees robot 6 once it has one.
+        let mut s = scenario(CROSSING);
+        s.camera = scenario(PAPER).camera;
+        let i = s.robots.iter().position(|r| r.id == 6).expect("R6");
+        s.robots[i].marker = None;
+        let advice = s.vision_advice(&s.vision_gaps());
+        assert!(
+            advice.starts_with(
+                "Run it with --localization truth, or give every robot and round obstacle a \
+                 marker (`marker`), and set these keys of its [camera], which then sees it whole"
+            ),
+            "{advice}"
+        );
+        seen_under_suggestion(&s);
+    }
+
+    #[test]
+    fn a_lens_that_folds_over_the_image_the_floor_needs_is_named() {
+        // k1 = −0.2 is monotonic over a 16:9 image at 90° (1 + 3·k1·r² = 0.21)
+        // but not over the square one the crossing needs.
+        let text = CROSSING.replace(
+            "[camera]\nwidth = 1200\nheight = 1200\nposition = [5.0, 5.0]\nheight_m = 6.0",
+            "[camera]\nk1 = -0.2",
+        );
+        assert_ne!(text, CROSSING);
+        let s = scenario(&text);
+        assert_eq!(s.suggested_camera().err(), Some(NoCamera::Lens));
+        let refusal = s.vision_refusal().expect("refused");
+        assert!(
+            refusal.contains("or give it a camera that sees it whole (its lens's distortion"),
+            "{refusal}"
+        );
+    }
+
+    #[test]
     fn no_camera_is_suggested_for_a_floor_too_big_for_its_markers() {
         // R4 walks 300 m (in a run long enough): at 16 pixels to a 0.16 m marker
         // that is 30 000 pixels.
@@ -728,7 +830,11 @@ mod tests {
             .replace("waypoints = [[0.0, 0.6]]", "waypoints = [[-300.0, 0.6]]")
             .replace("duration = 150.0", "duration = 4000.0");
         let s = scenario(&text);
-        assert!(s.suggested_camera().is_none());
+        assert!(
+            matches!(s.suggested_camera(), Err(NoCamera::TooBig { .. })),
+            "{:?}",
+            s.suggested_camera()
+        );
         let refusal = s.vision_refusal().expect("refused");
         assert!(
             refusal
@@ -740,7 +846,7 @@ mod tests {
         // with markers of 0.5 m a third of that.
         let text = text.replace("waypoints = [[-300.0, 0.6]]", "waypoints = [[-60.0, 0.6]]");
         let mut s = scenario(&text);
-        assert!(s.suggested_camera().is_none());
+        assert!(s.suggested_camera().is_err());
         s.camera.marker_size = 0.5;
         let c = seen_under_suggestion(&s);
         assert!(c.entry.width <= 3 * c.entry.height + 16, "{c}");
