@@ -152,7 +152,62 @@ pub fn summarize(v: &Value) -> Result<Vec<String>, String> {
             ));
         }
     }
+    lines.extend(vision_lines(v));
     Ok(lines)
+}
+
+/// A vision run's score (the report's `vision`), and the robots the camera lost.
+fn vision_lines(v: &Value) -> Vec<String> {
+    let Some(vis) = v.get("vision").filter(|x| x.is_object()) else {
+        return Vec::new();
+    };
+    let f = |k: &str| num(vis, &format!("/{k}"));
+    let show = |x: Option<f64>, scale: f64, digits: usize, unit: &str| {
+        x.map_or_else(
+            || "n/a".to_string(),
+            |x| format!("{:.digits$}{unit}", x * scale),
+        )
+    };
+    let mut lines = vec![format!(
+        "vision: position RMS {}, heading RMS {}, detection rate {} over {}/{} frames \
+         answered, false positives {}",
+        show(f("position_rms_m"), 1e3, 1, " mm"),
+        show(f("heading_rms_deg"), 1.0, 2, "°"),
+        show(f("detection_rate"), 1.0, 3, ""),
+        show(f("frames_answered"), 1.0, 0, ""),
+        show(f("frames"), 1.0, 0, ""),
+        show(f("false_positives"), 1.0, 0, ""),
+    )];
+    let lost: Vec<String> = vis
+        .get("out_of_view")
+        .and_then(Value::as_array)
+        .map(|a| {
+            a.iter()
+                .map(|o| {
+                    let id = o.get("id").and_then(Value::as_u64).unwrap_or_default();
+                    let n = o.get("frames").and_then(Value::as_u64).unwrap_or_default();
+                    let t = |k: &str| o.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
+                    if n == 1 {
+                        format!("R{id} in 1 frame, at t = {:.1} s", t("first_s"))
+                    } else {
+                        format!(
+                            "R{id} in {n} frames between t = {:.1} and {:.1} s",
+                            t("first_s"),
+                            t("last_s")
+                        )
+                    }
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    if !lost.is_empty() {
+        lines.push(format!(
+            "vision: out of the camera's view, and so stopped once unseen for the agents' \
+             --pose-timeout: {}",
+            lost.join("; ")
+        ));
+    }
+    lines
 }
 
 /// Which of sim-world's outputs are in `dir`, as a line.
@@ -206,6 +261,37 @@ mod tests {
                     .to_string()
             ])
         );
+    }
+
+    #[test]
+    fn a_vision_run_adds_its_score_and_the_robots_the_camera_lost() {
+        let mut v = fig10();
+        v["vision"] = json!({
+            "frames": 759, "frames_answered": 759, "poses": 3072, "detection_rate": 0.999_3,
+            "false_positives": 0, "position_rms_m": 0.000_64, "position_max_m": 0.002,
+            "heading_rms_deg": 0.443, "heading_max_deg": 1.4, "out_of_view": []
+        });
+        let lines = summarize(&v).expect("summary");
+        assert_eq!(lines.len(), 2, "{lines:?}");
+        assert_eq!(
+            lines[1],
+            "vision: position RMS 0.6 mm, heading RMS 0.44°, detection rate 0.999 over \
+             759/759 frames answered, false positives 0"
+        );
+        v["vision"]["out_of_view"] = json!([
+            { "id": 4, "frames": 12, "first_s": 80.0, "last_s": 81.1 },
+            { "id": 2, "frames": 1, "first_s": 5.0, "last_s": 5.0 }
+        ]);
+        let lines = summarize(&v).expect("summary");
+        assert_eq!(
+            lines[2],
+            "vision: out of the camera's view, and so stopped once unseen for the agents' \
+             --pose-timeout: R4 in 12 frames between t = 80.0 and 81.1 s; R2 in 1 frame, at \
+             t = 5.0 s"
+        );
+        // A truth run's report has no vision section (or a null one).
+        v["vision"] = Value::Null;
+        assert_eq!(summarize(&v).expect("summary").len(), 1);
     }
 
     #[test]
