@@ -63,14 +63,6 @@ pub struct VisionGaps {
 }
 
 impl VisionGaps {
-    /// True when every robot and round obstacle that wears a marker is in the
-    /// image wherever the run needs it (whether or not all wear one).
-    pub fn all_marked_seen(&self) -> bool {
-        self.starts_unseen.is_empty()
-            && self.paths_unseen.is_empty()
-            && self.obstacles_unseen.is_empty()
-    }
-
     /// True when the camera can localize everything, everywhere the run needs it.
     pub fn is_empty(&self) -> bool {
         self.robots_unmarked.is_empty()
@@ -121,11 +113,18 @@ impl Scenario {
                 gaps.to_mark
             );
         }
+        let unmarked = !(gaps.robots_unmarked.is_empty() && gaps.obstacles_unmarked.is_empty());
         let mut todo = Vec::new();
-        if !(gaps.robots_unmarked.is_empty() && gaps.obstacles_unmarked.is_empty()) {
+        if unmarked {
             todo.push("give every robot and round obstacle a marker (`marker`)".to_string());
         }
-        if !self.all_marked().vision_gaps().is_empty() {
+        // Marked, would they all be seen? With none unmarked, these gaps say.
+        let unseen = if unmarked {
+            !self.all_marked().vision_gaps().is_empty()
+        } else {
+            !gaps.is_empty()
+        };
+        if unseen {
             todo.push(match self.suggested_camera() {
                 Ok(c) => format!("set these keys of its [camera], which then sees it whole: {c}"),
                 Err(NoCamera::TooBig { floor_m: (fx, fy) }) => format!(
@@ -150,27 +149,17 @@ impl Scenario {
     /// reference path and every round obstacle's centre: (x min, x max, y min,
     /// y max).
     pub fn extent(&self) -> (f64, f64, f64, f64) {
-        let mut b = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
-        let mut add = |p: Vec2| b = (b.0.min(p.x), b.1.max(p.x), b.2.min(p.y), b.3.max(p.y));
         let spans = self.path_spans();
-        for (i, r) in self.robots.iter().enumerate() {
-            add(r.start.position());
+        let walked = self.robots.iter().enumerate().flat_map(|(i, r)| {
             let (t0, t1, step) = spans[r.group];
-            for t in samples(t0, t1, step) {
-                add(self.reference(i, t).position);
-            }
-        }
-        for o in &self.obstacles {
-            if let Obstacle::Circle { center, .. } = o.shape {
-                add(center);
-            }
-        }
-        b
+            std::iter::once(r.start.position())
+                .chain(samples(t0, t1, step).map(move |t| self.reference(i, t).position))
+        });
+        let centres = self.obstacles.iter().filter_map(|o| match o.shape {
+            Obstacle::Circle { center, .. } => Some(center),
+            _ => None,
+        });
+        bounds(walked.chain(centres))
     }
 
     /// The scenario with a marker (id 0) on every robot and round obstacle that
@@ -356,19 +345,22 @@ impl Scenario {
             .iter()
             .map(|&(u, v)| cam.unproject_to_plane(u, v, spec.marker_height))
             .collect();
-        g.view = corners.map(|c| {
-            c.iter().fold(
-                (
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                ),
-                |(a, b, c, d), p| (a.min(p.x), b.max(p.x), c.min(p.y), d.max(p.y)),
-            )
-        });
+        g.view = corners.map(bounds);
         g
     }
+}
+
+/// The box around `points`: (x min, x max, y min, y max).
+fn bounds(points: impl IntoIterator<Item = Vec2>) -> (f64, f64, f64, f64) {
+    points.into_iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |(a, b, c, d), p| (a.min(p.x), b.max(p.x), c.min(p.y), d.max(p.y)),
+    )
 }
 
 /// The instants from `t0` to `t1` (both in), `step` apart.
