@@ -274,20 +274,7 @@ pub fn summary(r: &Report) -> String {
             v.position_rms_m, v.position_max_m, v.heading_rms_deg, v.heading_max_deg, v.detection_rate, v.frames_answered, v.frames, v.false_positives
         ));
         if !v.out_of_view.is_empty() {
-            let each: Vec<String> = v
-                .out_of_view
-                .iter()
-                .map(|o| {
-                    if o.frames == 1 {
-                        format!("R{} in 1 frame, at t = {:.1} s", o.id, o.first_s)
-                    } else {
-                        format!(
-                            "R{} in {} frames between t = {:.1} and {:.1} s",
-                            o.id, o.frames, o.first_s, o.last_s
-                        )
-                    }
-                })
-                .collect();
+            let each: Vec<String> = v.out_of_view.iter().map(|o| o.to_string()).collect();
             s.push_str(&format!(
                 "  vision: out of the camera's view (not seen there; an agent stops a robot not seen for its --pose-timeout, 0.5 s by default): {}\n",
                 each.join("; ")

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
+pub use socioform_core::coverage::OutOfView;
 use socioform_core::geometry::wrap_angle;
 use socioform_core::social_force::Obstacle;
 use socioform_net::Bus;
@@ -211,16 +212,6 @@ pub struct VisionScore {
     /// The detection rate counts only the robots in view.
     #[serde(default)]
     pub out_of_view: Vec<OutOfView>,
-}
-
-/// One robot's frames out of the camera's view.
-#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
-pub struct OutOfView {
-    pub id: u32,
-    pub frames: u64,
-    /// The instants of the first and the last of those frames (s).
-    pub first_s: f64,
-    pub last_s: f64,
 }
 
 /// Scores vlm-server's poses against the truth of the frames' instants.

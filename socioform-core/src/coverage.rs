@@ -350,6 +350,33 @@ impl Scenario {
     }
 }
 
+/// One robot's frames out of the camera's view in a vision run (the report's
+/// `vision.out_of_view`, scored by sim-world, printed by it and by lab).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct OutOfView {
+    pub id: u32,
+    pub frames: u64,
+    /// The instants of the first and the last of those frames (s).
+    pub first_s: f64,
+    pub last_s: f64,
+}
+
+impl fmt::Display for OutOfView {
+    /// `R4 in 12 frames between t = 80.0 and 81.1 s`, `R2 in 1 frame, at t = 5.0 s`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.frames == 1 {
+            write!(f, "R{} in 1 frame, at t = {:.1} s", self.id, self.first_s)
+        } else {
+            write!(
+                f,
+                "R{} in {} frames between t = {:.1} and {:.1} s",
+                self.id, self.frames, self.first_s, self.last_s
+            )
+        }
+    }
+}
+
 /// The box around `points`: (x min, x max, y min, y max).
 fn bounds(points: impl IntoIterator<Item = Vec2>) -> (f64, f64, f64, f64) {
     points.into_iter().fold(

@@ -4,6 +4,7 @@ use std::path::Path;
 use std::time::{Duration, SystemTime};
 
 use serde_json::Value;
+use socioform_core::coverage::OutOfView;
 
 /// The files sim-world writes into the output directory.
 pub const OUTPUTS: [&str; 3] = ["report.json", "trajectories.csv", "trajectories.png"];
@@ -178,24 +179,15 @@ fn vision_lines(v: &Value) -> Vec<String> {
         show(f("frames"), 1.0, 0, ""),
         show(f("false_positives"), 1.0, 0, ""),
     )];
+    // Each entry as sim-world wrote it (a key it lacks reads as 0).
     let lost: Vec<String> = vis
         .get("out_of_view")
         .and_then(Value::as_array)
         .map(|a| {
             a.iter()
                 .map(|o| {
-                    let id = o.get("id").and_then(Value::as_u64).unwrap_or_default();
-                    let n = o.get("frames").and_then(Value::as_u64).unwrap_or_default();
-                    let t = |k: &str| o.get(k).and_then(Value::as_f64).unwrap_or(f64::NAN);
-                    if n == 1 {
-                        format!("R{id} in 1 frame, at t = {:.1} s", t("first_s"))
-                    } else {
-                        format!(
-                            "R{id} in {n} frames between t = {:.1} and {:.1} s",
-                            t("first_s"),
-                            t("last_s")
-                        )
-                    }
+                    serde_json::from_value::<OutOfView>(o.clone())
+                        .map_or_else(|e| format!("{o} ({e})"), |o| o.to_string())
                 })
                 .collect()
         })
@@ -288,6 +280,16 @@ mod tests {
             "vision: out of the camera's view, and so stopped once unseen for the agents' \
              --pose-timeout: R4 in 12 frames between t = 80.0 and 81.1 s; R2 in 1 frame, at \
              t = 5.0 s"
+        );
+        // An entry that does not read as one is shown as it is, with why.
+        v["vision"]["out_of_view"] = json!([{ "id": "four" }]);
+        let lines = summarize(&v).expect("summary");
+        assert!(
+            lines[2].ends_with(
+                "--pose-timeout: {\"id\":\"four\"} (invalid type: string \"four\", expected u32)"
+            ),
+            "{}",
+            lines[2]
         );
         // A truth run's report has no vision section (or a null one).
         v["vision"] = Value::Null;
