@@ -172,7 +172,7 @@ pub fn bench_with(
 ) -> Result<BenchLine, CvError> {
     let mut renderer = Renderer::new(spec, seed)?;
     let mut finder = Finder::new(search)?;
-    let baseline = Detector::new(false)?;
+    let mut baseline = Detector::new(false)?;
     let layout = layout();
     let cam = spec.camera;
     let tp = TrackParams::default();

@@ -29,6 +29,16 @@ use crate::CvError;
 pub const BORDER_PX: f64 = 3.0;
 /// Largest relative error of a marker's measured side.
 pub const SIZE_TOLERANCE: f64 = 0.2;
+/// The shortest contour (pixels) a whole-frame search takes for a candidate, in
+/// every image size: a marker about 9 pixels across turned 45° (OpenCV counts a
+/// contour's pixels, about 2.8 per pixel of side on a diagonal and 4 along the
+/// axes). OpenCV's own floor is a rate of the image's larger side, so the same
+/// marker is found in a 640-pixel-wide image and skipped in a wider one; this is
+/// 0.04 of 650 pixels.
+pub const MIN_PERIMETER_PX: f64 = 26.0;
+/// The longest contour a whole-frame search takes, as a rate of the image's
+/// larger side (OpenCV's `maxMarkerPerimeterRate`).
+pub const MAX_PERIMETER_RATE: f64 = 0.6;
 
 /// A marker as OpenCV reports it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,16 +77,16 @@ pub struct Outcome {
 }
 
 /// The detector parameters: OpenCV's defaults, or socioform's, tuned for markers of
-/// 15–60 pixels seen straight from above (one adaptive-threshold window instead of
-/// three, smaller candidates skipped early, sub-pixel corners).
-pub fn parameters(tuned: bool) -> Result<Ptr<aruco::DetectorParameters>, CvError> {
+/// 10–60 pixels seen straight from above (one adaptive-threshold window instead of
+/// three, candidates under [`MIN_PERIMETER_PX`] skipped early, sub-pixel corners).
+/// The smallest candidate's rate is set for each image ([`Detector`]).
+fn parameters(tuned: bool) -> Result<Ptr<aruco::DetectorParameters>, CvError> {
     let mut p = aruco::DetectorParameters::create()?;
     if tuned {
         p.set_adaptive_thresh_win_size_min(9);
         p.set_adaptive_thresh_win_size_max(9);
         p.set_adaptive_thresh_win_size_step(10);
-        p.set_min_marker_perimeter_rate(0.04);
-        p.set_max_marker_perimeter_rate(0.6);
+        p.set_max_marker_perimeter_rate(MAX_PERIMETER_RATE);
         p.set_corner_refinement_method(aruco::CORNER_REFINE_SUBPIX);
         p.set_corner_refinement_win_size(2);
         p.set_corner_refinement_max_iterations(30);
@@ -89,6 +99,9 @@ pub fn parameters(tuned: bool) -> Result<Ptr<aruco::DetectorParameters>, CvError
 pub struct Detector {
     dict: Ptr<aruco::Dictionary>,
     params: Ptr<aruco::DetectorParameters>,
+    /// Tuned and with no perimeter rates set: the rates follow each image's size
+    /// ([`MIN_PERIMETER_PX`]).
+    rates_per_image: bool,
 }
 
 impl Detector {
@@ -97,12 +110,15 @@ impl Detector {
         Ok(Detector {
             dict: opencv_dictionary()?,
             params: parameters(tuned)?,
+            rates_per_image: tuned,
         })
     }
 
     /// Sets the smallest and largest candidate perimeters, as rates of the image's
-    /// larger side (OpenCV's `minMarkerPerimeterRate`, `maxMarkerPerimeterRate`).
+    /// larger side (OpenCV's `minMarkerPerimeterRate`, `maxMarkerPerimeterRate`),
+    /// for every image from now on.
     pub fn set_perimeter_rates(&mut self, min: f64, max: f64) {
+        self.rates_per_image = false;
         self.params.set_min_marker_perimeter_rate(min);
         self.params.set_max_marker_perimeter_rate(max);
     }
@@ -116,7 +132,7 @@ impl Detector {
     }
 
     /// `aruco::detect_markers` on a `width × height` mono8 image.
-    pub fn raw(&self, pixels: &[u8], width: u32, height: u32) -> Result<Vec<Raw>, CvError> {
+    pub fn raw(&mut self, pixels: &[u8], width: u32, height: u32) -> Result<Vec<Raw>, CvError> {
         Ok(self.raw_and_rejected(pixels, width, height)?.0)
     }
 
@@ -124,7 +140,7 @@ impl Detector {
     /// the candidates it rejected (quadrilaterals whose bits did not decode).
     #[allow(clippy::type_complexity)]
     pub fn raw_and_rejected(
-        &self,
+        &mut self,
         pixels: &[u8],
         width: u32,
         height: u32,
@@ -134,6 +150,11 @@ impl Detector {
                 "{} bytes for a {width}×{height} mono8 image",
                 pixels.len()
             )));
+        }
+        if self.rates_per_image {
+            let larger = f64::from(width.max(height));
+            self.params
+                .set_min_marker_perimeter_rate(MIN_PERIMETER_PX / larger);
         }
         let img = Mat::new_rows_cols_with_data(height as i32, width as i32, pixels)?;
         let mut corners: Vector<Vector<Point2f>> = Vector::new();

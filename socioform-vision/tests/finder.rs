@@ -53,7 +53,7 @@ fn windows_find_the_markers_a_whole_frame_search_finds() {
     let spec = spec_at(1280, 720);
     let cam = spec.camera;
     let mut renderer = Renderer::new(spec, 11).expect("renderer");
-    let whole = Detector::new(true).expect("detector");
+    let mut whole = Detector::new(true).expect("detector");
     let mut finder = Finder::new(FinderParams::default()).expect("finder");
     let mut windowed = 0;
     for f in 0..25 {
@@ -202,5 +202,57 @@ fn every_frame_is_searched_whole_when_asked() {
             .find(f64::from(f) * 0.1, &px, cam.width, cam.height, all)
             .expect("find");
         assert_eq!(scan, Scan::Full);
+    }
+}
+
+/// 24 robots over the image at 24 headings, `side_px` pixels across at the centre.
+fn grid_under(w: u32, h: u32, side_px: f64) -> (CameraSpec, Vec<Thing>) {
+    let entry = CameraEntry {
+        width: w,
+        height: h,
+        position: [0.0, 0.0],
+        // The default lens: fx = w / 2 (90°), markers 0.16 m at 0.56 m.
+        height_m: 0.56 + (f64::from(w) / 2.0) * 0.16 / side_px,
+        ..CameraEntry::default()
+    };
+    let spec = entry.check().expect("camera");
+    let half_w = (entry.height_m - 0.56) * 0.8;
+    let half_h = half_w * f64::from(h) / f64::from(w);
+    let mut things = Vec::new();
+    for i in 0..8 {
+        for j in 0..3 {
+            let x = -half_w + (f64::from(i) + 0.5) * 2.0 * half_w / 8.0;
+            let y = -half_h + (f64::from(j) + 0.5) * 2.0 * half_h / 3.0;
+            let k = things.len() as u32;
+            things.push(robot(k + 1, x, y, f64::from(k) * 0.13));
+        }
+    }
+    (spec, things)
+}
+
+#[test]
+fn a_whole_frame_search_finds_small_markers_in_wide_images_too() {
+    // OpenCV's smallest candidate is a rate of the image's larger side; socioform's
+    // is a number of pixels, so a marker that is found in a 1280-pixel-wide image is
+    // found in a 2400-pixel-wide one as well.
+    for (w, h) in [(1280, 720), (1664, 560), (2400, 816), (1200, 1200)] {
+        let (spec, things) = grid_under(w, h, 16.0);
+        for t in &things {
+            assert!(
+                socioform_vision::render::marker_visible(&spec, t, 4.0),
+                "{w}×{h}: marker {:?} out of view",
+                t.marker
+            );
+        }
+        let mut renderer = Renderer::new(spec, 5).expect("renderer");
+        let px = renderer.render(&things);
+        let mut whole = Detector::new(true).expect("detector");
+        let raws = whole.raw(&px, w, h).expect("detect");
+        let want: Vec<i32> = (1..=24).collect();
+        assert_eq!(ids(&raws), want, "{w}×{h}: whole-frame detect_markers");
+        let mut finder = Finder::new(FinderParams::default()).expect("finder");
+        let (found, scan) = finder.find(0.0, &px, w, h, all).expect("find");
+        assert_eq!(scan, Scan::Full);
+        assert_eq!(ids(&found), want, "{w}×{h}: the finder's first frame");
     }
 }

@@ -29,7 +29,7 @@ fn markers_on_heads_give_their_floor_poses_to_millimetres() {
         robot(4, 1.0, 2.3, 1.2),
     ];
     let px = r.render(&things);
-    let d = Detector::new(true).expect("detector");
+    let mut d = Detector::new(true).expect("detector");
     let raws = d
         .raw(&px, spec.camera.width, spec.camera.height)
         .expect("detect");
@@ -90,7 +90,7 @@ fn four_floor_markers_give_the_camera_pose() {
         .collect();
     let mut r = Renderer::new(spec, 5).expect("renderer");
     let px = r.render(&things);
-    let d = Detector::new(true).expect("detector");
+    let mut d = Detector::new(true).expect("detector");
     let cam = spec.camera;
     let raws = d.raw(&px, cam.width, cam.height).expect("detect");
     let c = calibrate(
