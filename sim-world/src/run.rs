@@ -280,6 +280,13 @@ pub fn summary(r: &Report) -> String {
                 each.join("; ")
             ));
         }
+        if !v.missed.is_empty() {
+            let each: Vec<String> = v.missed.iter().map(|o| o.to_string()).collect();
+            s.push_str(&format!(
+                "  vision: in view and not found (in frames vlm-server answered): {}\n",
+                each.join("; ")
+            ));
+        }
     }
     for g in r.groups.iter().filter(|g| g.members.len() > 1) {
         s.push_str(&format!(
@@ -293,12 +300,12 @@ pub fn summary(r: &Report) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vision::{OutOfView, VisionScore};
+    use crate::vision::{RobotFrames, VisionScore};
 
-    /// The summary names the robots the camera lost, and says nothing of it when
-    /// it lost none.
+    /// The summary names the robots out of the camera's view and those in view
+    /// that were not found, and says nothing of either when there were none.
     #[test]
-    fn the_summary_names_the_robots_out_of_the_cameras_view() {
+    fn the_summary_names_the_robots_out_of_the_cameras_view_and_those_not_found() {
         let text = include_str!("../../deploy/scenarios/head-on.toml");
         let scenario = Scenario::from_toml_str(text, "head-on.toml").expect("scenario");
         let (world, recorder) = simulate(scenario, |_| Ok(()), |_, _| {}).expect("run");
@@ -307,13 +314,13 @@ mod tests {
         assert!(!summary(&report).contains("out of the camera's view"));
         report.vision = Some(VisionScore {
             out_of_view: vec![
-                OutOfView {
+                RobotFrames {
                     id: 1,
                     frames: 14,
                     first_s: 12.3,
                     last_s: 13.6,
                 },
-                OutOfView {
+                RobotFrames {
                     id: 2,
                     frames: 1,
                     first_s: 20.0,
@@ -331,5 +338,24 @@ mod tests {
             ),
             "{s}"
         );
+        assert!(!s.contains("not found"), "{s}");
+        report.vision = Some(VisionScore {
+            missed: vec![RobotFrames {
+                id: 3,
+                frames: 2,
+                first_s: 4.0,
+                last_s: 9.5,
+            }],
+            ..VisionScore::default()
+        });
+        let s = summary(&report);
+        assert!(
+            s.contains(
+                "vision: in view and not found (in frames vlm-server answered): R3 in 2 frames \
+                 between t = 4.0 and 9.5 s\n"
+            ),
+            "{s}"
+        );
+        assert!(!s.contains("out of the camera's view"), "{s}");
     }
 }

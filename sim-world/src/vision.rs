@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
-pub use socioform_core::coverage::OutOfView;
+pub use socioform_core::coverage::RobotFrames;
 use socioform_core::geometry::wrap_angle;
 use socioform_core::social_force::Obstacle;
 use socioform_net::Bus;
@@ -211,7 +211,12 @@ pub struct VisionScore {
     /// id; empty when the camera saw everyone throughout.
     /// The detection rate counts only the robots in view.
     #[serde(default)]
-    pub out_of_view: Vec<OutOfView>,
+    pub out_of_view: Vec<RobotFrames>,
+    /// Over the answered frames: the robots whose marker was wholly in view and
+    /// got no pose there (the misses of the detection rate), by id; empty when
+    /// every robot in view was found.
+    #[serde(default)]
+    pub missed: Vec<RobotFrames>,
 }
 
 /// Scores vlm-server's poses against the truth of the frames' instants.
@@ -281,20 +286,8 @@ impl Scorer {
             .sum();
         let n = self.n.max(1) as f64;
         let r6 = |x: f64| (x * 1e6).round() / 1e6;
-        let mut out: BTreeMap<u32, OutOfView> = BTreeMap::new();
-        for (&k, f) in &self.frames {
-            let t = k as f64 / 1e4;
-            for &id in f.iter().filter(|(_, e)| !e.3).map(|(id, _)| id) {
-                let o = out.entry(id).or_insert(OutOfView {
-                    id,
-                    frames: 0,
-                    first_s: t,
-                    last_s: t,
-                });
-                o.frames += 1;
-                o.last_s = t;
-            }
-        }
+        let out = self.robot_frames(|_, e| !e.3);
+        let missed = self.robot_frames(|f, e| e.3 && !e.4 && f.values().any(|e| e.4));
         VisionScore {
             frames: self.frames.len() as u64,
             poses: self.poses,
@@ -309,8 +302,31 @@ impl Scorer {
                 r6(answered as f64 / visible as f64)
             },
             false_positives: self.false_positives,
-            out_of_view: out.into_values().collect(),
+            out_of_view: out,
+            missed,
         }
+    }
+
+    /// Per robot, the frames in which `pick(frame, entry)` holds for its entry.
+    fn robot_frames(
+        &self,
+        pick: impl Fn(&BTreeMap<u32, Entry>, &Entry) -> bool,
+    ) -> Vec<RobotFrames> {
+        let mut out: BTreeMap<u32, RobotFrames> = BTreeMap::new();
+        for (&k, f) in &self.frames {
+            let t = k as f64 / 1e4;
+            for (&id, _) in f.iter().filter(|(_, e)| pick(f, e)) {
+                let o = out.entry(id).or_insert(RobotFrames {
+                    id,
+                    frames: 0,
+                    first_s: t,
+                    last_s: t,
+                });
+                o.frames += 1;
+                o.last_s = t;
+            }
+        }
+        out.into_values().collect()
     }
 }
 
@@ -358,13 +374,46 @@ mod tests {
         assert!((v.detection_rate - 0.5).abs() < 1e-9);
         assert_eq!(
             v.out_of_view,
-            vec![OutOfView {
+            vec![RobotFrames {
                 id: 3,
                 frames: 1,
                 first_s: 0.1,
                 last_s: 0.1
             }]
         );
+        // R2 was in view at 0.1 s and its only pose was too far; the frame at
+        // 0.2 s was not answered at all, so R1's miss there is not counted.
+        assert_eq!(
+            v.missed,
+            vec![RobotFrames {
+                id: 2,
+                frames: 1,
+                first_s: 0.1,
+                last_s: 0.1
+            }]
+        );
+    }
+
+    #[test]
+    fn the_robots_in_view_and_not_found_are_named_with_their_frames() {
+        let mut s = Scorer::default();
+        for t in [0.1, 0.2, 0.3, 0.4] {
+            s.note_frame(t, &[(1, 0.0, 0.0, 0.0, true), (2, 5.0, 0.0, 0.0, true)]);
+        }
+        for t in [0.1, 0.2, 0.3, 0.4] {
+            s.note_pose(&pose(1, t, 0.0));
+        }
+        s.note_pose(&pose(2, 0.3, 5.0));
+        let v = s.score();
+        assert!((v.detection_rate - 5.0 / 8.0).abs() < 1e-9, "{v:?}");
+        assert_eq!(v.missed.len(), 1, "{v:?}");
+        let m = &v.missed[0];
+        assert_eq!((m.id, m.frames), (2, 3));
+        assert!(
+            (m.first_s - 0.1).abs() < 1e-9 && (m.last_s - 0.4).abs() < 1e-9,
+            "{m:?}"
+        );
+        assert!(v.out_of_view.is_empty());
     }
 
     #[test]

@@ -350,11 +350,12 @@ impl Scenario {
     }
 }
 
-/// One robot's frames out of the camera's view in a vision run (the report's
-/// `vision.out_of_view`, scored by sim-world, printed by it and by lab).
+/// One robot's frames of one kind in a vision run, scored by sim-world and printed
+/// by it and by lab: those where its marker was out of the camera's view (the
+/// report's `vision.out_of_view`), or in view and not found (`vision.missed`).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
-pub struct OutOfView {
+pub struct RobotFrames {
     pub id: u32,
     pub frames: u64,
     /// The instants of the first and the last of those frames (s).
@@ -362,7 +363,7 @@ pub struct OutOfView {
     pub last_s: f64,
 }
 
-impl fmt::Display for OutOfView {
+impl fmt::Display for RobotFrames {
     /// `R4 in 12 frames between t = 80.0 and 81.1 s`, `R2 in 1 frame, at t = 5.0 s`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if self.frames == 1 {

@@ -368,6 +368,9 @@ fn lab_up_with_vision(file: &str, name: &str) -> serde_json::Value {
     assert!(f("detection_rate") >= 0.99, "{v}");
     assert_eq!(f("false_positives"), 0.0, "{v}");
     assert_eq!(v["out_of_view"], serde_json::json!([]), "{v}");
+    // The misses behind a detection rate under 1 are named, robot by robot.
+    let missed = v["missed"].as_array().expect("vision.missed");
+    assert_eq!(missed.is_empty(), f("detection_rate") == 1.0, "{v}");
     report
 }
 

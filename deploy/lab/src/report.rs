@@ -4,7 +4,7 @@ use std::path::Path;
 use std::time::{Duration, SystemTime};
 
 use serde_json::Value;
-use socioform_core::coverage::OutOfView;
+use socioform_core::coverage::RobotFrames;
 
 /// The files sim-world writes into the output directory.
 pub const OUTPUTS: [&str; 3] = ["report.json", "trajectories.csv", "trajectories.png"];
@@ -157,7 +157,8 @@ pub fn summarize(v: &Value) -> Result<Vec<String>, String> {
     Ok(lines)
 }
 
-/// A vision run's score (the report's `vision`), and the robots the camera lost.
+/// A vision run's score (the report's `vision`), the robots out of the camera's
+/// view and those in view that it did not find.
 fn vision_lines(v: &Value) -> Vec<String> {
     let Some(vis) = v.get("vision").filter(|x| x.is_object()) else {
         return Vec::new();
@@ -179,19 +180,7 @@ fn vision_lines(v: &Value) -> Vec<String> {
         show(f("frames"), 1.0, 0, ""),
         show(f("false_positives"), 1.0, 0, ""),
     )];
-    // Each entry as sim-world wrote it (a key it lacks reads as 0).
-    let lost: Vec<String> = vis
-        .get("out_of_view")
-        .and_then(Value::as_array)
-        .map(|a| {
-            a.iter()
-                .map(|o| {
-                    serde_json::from_value::<OutOfView>(o.clone())
-                        .map_or_else(|e| format!("{o} ({e})"), |o| o.to_string())
-                })
-                .collect()
-        })
-        .unwrap_or_default();
+    let lost = robot_frames(vis, "out_of_view");
     if !lost.is_empty() {
         lines.push(format!(
             "vision: out of the camera's view, and so stopped once unseen for the agents' \
@@ -199,7 +188,31 @@ fn vision_lines(v: &Value) -> Vec<String> {
             lost.join("; ")
         ));
     }
+    let missed = robot_frames(vis, "missed");
+    if !missed.is_empty() {
+        lines.push(format!(
+            "vision: in view and not found (in frames vlm-server answered): {}",
+            missed.join("; ")
+        ));
+    }
     lines
+}
+
+/// The entries of the list `key` of a report's `vision`, each worded as
+/// `RobotFrames` words it, as sim-world wrote it (a key it lacks reads as 0); an
+/// entry that does not read as one is shown as it is, with why.
+fn robot_frames(vis: &Value, key: &str) -> Vec<String> {
+    vis.get(key)
+        .and_then(Value::as_array)
+        .map(|a| {
+            a.iter()
+                .map(|o| {
+                    serde_json::from_value::<RobotFrames>(o.clone())
+                        .map_or_else(|e| format!("{o} ({e})"), |o| o.to_string())
+                })
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// Which of sim-world's outputs are in `dir`, as a line.
@@ -256,7 +269,7 @@ mod tests {
     }
 
     #[test]
-    fn a_vision_run_adds_its_score_and_the_robots_the_camera_lost() {
+    fn a_vision_run_adds_its_score_and_the_robots_the_camera_lost_or_missed() {
         let mut v = fig10();
         v["vision"] = json!({
             "frames": 759, "frames_answered": 759, "poses": 3072, "detection_rate": 0.999_3,
@@ -290,6 +303,16 @@ mod tests {
             ),
             "{}",
             lines[2]
+        );
+        // The robots in view and not found, after those out of view.
+        v["vision"]["out_of_view"] = json!([]);
+        v["vision"]["missed"] = json!([{ "id": 3, "frames": 2, "first_s": 4.0, "last_s": 9.5 }]);
+        let lines = summarize(&v).expect("summary");
+        assert_eq!(lines.len(), 3, "{lines:?}");
+        assert_eq!(
+            lines[2],
+            "vision: in view and not found (in frames vlm-server answered): R3 in 2 frames \
+             between t = 4.0 and 9.5 s"
         );
         // A truth run's report has no vision section (or a null one).
         v["vision"] = Value::Null;
