@@ -264,12 +264,22 @@ impl Finder {
             let windows = self.windows(stamp, width, height);
             let mut raws = Vec::new();
             for w in &windows {
-                raws.extend(search_in(&mut self.window, &self.params, w, pixels, width)?);
+                raws.extend(search_in(
+                    &mut self.window,
+                    &self.params,
+                    w,
+                    pixels,
+                    width,
+                    false,
+                )?);
             }
             self.counts.window_scans += 1;
             self.counts.windows += windows.len() as u64;
             // A marker the windows lost is looked for once more in its own window
-            // with three thresholds: a dimmer or blurred frame often decodes there.
+            // with three thresholds (a dimmer or blurred frame often decodes
+            // there), and if not found, once more at the other scale: a marker of
+            // 15–20 pixels square to the image fails to decode in some frames
+            // enlarged and not at its size, or the other way round.
             let missing: Vec<Seen> = self
                 .seen
                 .iter()
@@ -280,7 +290,11 @@ impl Finder {
                 let Some(win) = self.predicted_window(s, stamp, width, height) else {
                     continue;
                 };
-                let found = search_in(&mut self.fallback, &self.params, &win, pixels, width)?;
+                let mut found =
+                    search_in(&mut self.fallback, &self.params, &win, pixels, width, false)?;
+                if !found.iter().any(|r| r.marker == s.marker) {
+                    found = search_in(&mut self.fallback, &self.params, &win, pixels, width, true)?;
+                }
                 for r in found.into_iter().filter(|r| r.marker == s.marker) {
                     let c = centre_of(&r.corners);
                     let again = raws.iter().any(|o| {
@@ -427,7 +441,7 @@ impl Finder {
         );
         let mut extra: Vec<Raw> = Vec::new();
         for w in &windows {
-            for r in search_in(&mut self.window, &self.params, w, pixels, width)? {
+            for r in search_in(&mut self.window, &self.params, w, pixels, width, false)? {
                 let c = centre_of(&r.corners);
                 let side = side_of(&r.corners);
                 let again = found.iter().chain(extra.iter()).any(|o| {
@@ -444,12 +458,15 @@ impl Finder {
 }
 
 /// `detect_markers` by `detector` in one window; corners in the frame's pixels.
+/// The window is enlarged twice when its marker is under
+/// [`FinderParams::upscale_below_px`]; `other_scale` turns that choice round.
 fn search_in(
     detector: &mut Detector,
     params: &FinderParams,
     win: &Window,
     pixels: &[u8],
     width: u32,
+    other_scale: bool,
 ) -> Result<Vec<Raw>, CvError> {
     let (ww, wh) = ((win.x1 - win.x0) as usize, (win.y1 - win.y0) as usize);
     let mut crop = Vec::with_capacity(ww * wh);
@@ -457,11 +474,8 @@ fn search_in(
         let row = y * width as usize;
         crop.extend_from_slice(&pixels[row + win.x0 as usize..row + win.x1 as usize]);
     }
-    let scale = if win.side < params.upscale_below_px && ww * wh <= 1 << 18 {
-        2.0
-    } else {
-        1.0
-    };
+    let enlarge = win.side < params.upscale_below_px && ww * wh <= 1 << 18;
+    let scale = if enlarge != other_scale { 2.0 } else { 1.0 };
     let (sw, sh) = ((ww as f64 * scale) as u32, (wh as f64 * scale) as u32);
     // Candidates of about the predicted marker's perimeter only: OpenCV's
     // perimeter rates are relative to the image's larger side.

@@ -256,3 +256,42 @@ fn a_whole_frame_search_finds_small_markers_in_wide_images_too() {
         assert_eq!(ids(&found), want, "{w}×{h}: the finder's first frame");
     }
 }
+
+#[test]
+fn a_marker_walking_square_to_the_image_is_found_in_nearly_every_frame() {
+    // The crossing's camera (1200 × 1200 from 6 m): markers about 17 pixels across,
+    // walking along the image's columns with their sides square to it, as the
+    // crossing's robots do. Such a marker fails to decode in some frames at one
+    // scale and not at the other: the window that lost it tries both.
+    let entry = CameraEntry {
+        width: 1200,
+        height: 1200,
+        position: [5.0, 5.0],
+        height_m: 6.0,
+        ..CameraEntry::default()
+    };
+    let spec = entry.check().expect("camera");
+    let (mut frames, mut found_in) = (0, 0);
+    for marker in [1, 4, 5] {
+        let mut renderer = Renderer::new(spec, 9).expect("renderer");
+        let mut finder = Finder::new(FinderParams::default()).expect("finder");
+        for k in 0..300 {
+            let t = f64::from(k) * 0.1;
+            let heading = std::f64::consts::FRAC_PI_2 + 0.02 * (0.3 * t).sin();
+            let thing = Thing {
+                velocity: Vec2::new(0.0, 0.1),
+                ..robot(marker, 5.0, 0.8 + 0.03 * f64::from(k), heading)
+            };
+            assert!(socioform_vision::render::marker_visible(&spec, &thing, 3.0));
+            let px = renderer.render(&[thing]);
+            let (found, _) = finder.find(t, &px, 1200, 1200, all).expect("find");
+            frames += 1;
+            if found.iter().any(|r| r.marker == marker as i32) {
+                found_in += 1;
+            }
+        }
+    }
+    let rate = f64::from(found_in) / f64::from(frames);
+    // 892 of 900 here; 846 when a lost marker's window was tried at one scale.
+    assert!(rate >= 0.98, "found in {found_in} of {frames} frames");
+}
