@@ -61,6 +61,12 @@ enum Command {
         /// Live: seed of the pose noise
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Live, vision: run a scenario the camera cannot follow (a robot or round
+        /// obstacle without a marker, or out of the image at some instant) instead of
+        /// refusing it; the refusal is logged as a warning and the report's
+        /// vision.out_of_view names what the camera lost
+        #[arg(long)]
+        allow_unseen: bool,
         /// Live: publish no pose from START for LEN simulated seconds (the
         /// localization source falls silent), e.g. 20+3; repeatable
         #[arg(long, value_name = "START+LEN", value_parser = parse_outage)]
@@ -210,6 +216,7 @@ fn main() -> ExitCode {
             wait_for_lab,
             cmd_timeout,
             seed,
+            allow_unseen,
             pose_outage,
             foxglove,
             zenoh,
@@ -233,8 +240,11 @@ fn main() -> ExitCode {
             }
             if localization == "vision" {
                 if let Some(refusal) = s.vision_refusal() {
-                    eprintln!("error: {refusal}");
-                    return ExitCode::from(2);
+                    if !allow_unseen {
+                        eprintln!("error: {refusal} (--allow-unseen runs it anyway)");
+                        return ExitCode::from(2);
+                    }
+                    tracing::warn!("running anyway (--allow-unseen): {refusal}");
                 }
             }
             let source = match sim_world::record::ScenarioSource::read(&scenario) {

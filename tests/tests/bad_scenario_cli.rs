@@ -191,4 +191,8 @@ fn a_vision_run_the_camera_cannot_follow_is_refused_with_exit_code_2_and_one_lin
         "{line:?}"
     );
     assert!(line.contains("--localization truth"), "{line:?}");
+    assert!(
+        line.ends_with("(--allow-unseen runs it anyway)"),
+        "{line:?}"
+    );
 }

@@ -123,6 +123,13 @@ pub struct UpArgs {
     /// the run nor fail it (for fault experiments)
     #[arg(long)]
     pub keep_going: bool,
+
+    /// With --localization vision: run a scenario the camera cannot follow (a robot
+    /// or round obstacle without a marker, or out of the image at some instant)
+    /// instead of refusing it, to watch what goes wrong; the refusal is printed as
+    /// a warning
+    #[arg(long)]
+    pub allow_unseen: bool,
 }
 
 /// `KEY:VALUE` with a key of plain characters; the value is for Zenoh to judge.
@@ -206,6 +213,7 @@ mod tests {
         assert_eq!(up.port, None);
         assert_eq!(up.pose_noise_m, None);
         assert!(!up.keep_going);
+        assert!(!up.allow_unseen);
     }
 
     #[test]

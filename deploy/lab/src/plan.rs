@@ -188,6 +188,9 @@ pub fn processes(
         sim.extend(["--foxglove".into(), a.into()]);
     }
     sim.extend(["--localization".into(), up.localization.as_str().into()]);
+    if up.allow_unseen {
+        sim.push("--allow-unseen".into());
+    }
     zenoh_peer(&mut sim, 0);
     let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
 

@@ -46,8 +46,13 @@ pub fn up(args: UpArgs) -> ExitCode {
     };
     if args.localization == crate::cli::Localization::Vision {
         if let Some(refusal) = scenario.vision_refusal() {
-            say(&format!("error: {refusal}"));
-            return ExitCode::from(EXIT_USAGE);
+            if !args.allow_unseen {
+                say(&format!("error: {refusal} (--allow-unseen runs it anyway)"));
+                return ExitCode::from(EXIT_USAGE);
+            }
+            say(&format!(
+                "warning: running anyway (--allow-unseen): {refusal}"
+            ));
         }
     }
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();

@@ -70,6 +70,13 @@ fi
 exec sleep 60
 "#;
 
+const VLM_SERVER: &str = r#"#!/bin/sh
+echo "vlm-server up"
+printf '%s\n' "$@" > "$LAB_FAKE_DIR/vlm-server.tmp"
+mv "$LAB_FAKE_DIR/vlm-server.tmp" "$LAB_FAKE_DIR/vlm-server.args"
+exec sleep 60
+"#;
+
 const REPORT: &str = r#"{
   "schema": "socioform.report/1",
   "scenario": "paper-fig10",
@@ -103,6 +110,7 @@ fn fake_bin_dir() -> &'static Path {
             ("sim-world", SIM_WORLD),
             ("virtual-center", VIRTUAL_CENTER),
             ("agent", AGENT),
+            ("vlm-server", VLM_SERVER),
         ] {
             let path = dir.join(name);
             std::fs::write(&path, text).expect("write script");
@@ -326,10 +334,46 @@ async fn a_scenario_the_camera_cannot_follow_is_refused_with_vision() {
         "error: --localization vision cannot follow hall-100: robots 50–100 wear no marker",
         "start out of the camera's image",
         "--localization truth",
+        "(--allow-unseen runs it anyway)",
     ] {
         assert!(end.stderr.contains(part), "no {part:?} in {}", end.stderr);
     }
     assert!(!run.fake.join("sim-world.args").exists());
+}
+
+/// With `--allow-unseen` the same kind of scenario runs: the refusal becomes a
+/// warning and sim-world is told to run it too.
+#[tokio::test(flavor = "multi_thread")]
+async fn allow_unseen_runs_a_scenario_the_camera_cannot_follow() {
+    let run = Run::new("allow-unseen");
+    let text = std::fs::read_to_string(scenario()).expect("scenario");
+    let moved = text.replace("start = [7.1790, 0.4428]", "start = [30.0, 0.4428]");
+    assert_ne!(moved, text, "R4's start is where this test expects it");
+    let file = run.fake.join("r4-away.toml");
+    std::fs::write(&file, moved).expect("write");
+    let end = run_to_end(refused(&run, &file)).await;
+    assert_eq!(end.code, Some(2), "{}", end.stderr);
+    assert!(!run.fake.join("sim-world.args").exists());
+
+    let mut cmd = refused(&run, &file);
+    cmd.arg("--allow-unseen")
+        .env("FAKE_SIM", "finish")
+        .stdin(Stdio::null())
+        .kill_on_drop(true);
+    let end = run_to_end(cmd).await;
+    assert_eq!(end.code, Some(0), "{}", end.stderr);
+    assert!(
+        end.stderr.contains(
+            "warning: running anyway (--allow-unseen): --localization vision cannot follow \
+             paper-fig10: robot 4 starts out of the camera's image"
+        ),
+        "{}",
+        end.stderr
+    );
+    let sim = run.args_of("sim-world");
+    assert_eq!(flag(&sim, "--localization"), "vision");
+    assert!(sim.contains(&"--allow-unseen".to_string()), "{sim:?}");
+    assert!(!run.args_of("vlm-server").is_empty());
 }
 
 #[tokio::test(flavor = "multi_thread")]
