@@ -241,7 +241,7 @@ fn main() -> ExitCode {
             if localization == "vision" {
                 if let Some(refusal) = s.vision_refusal() {
                     if !allow_unseen {
-                        eprintln!("error: {refusal} (--allow-unseen runs it anyway)");
+                        eprintln!("error: {refusal}");
                         return ExitCode::from(2);
                     }
                     tracing::warn!("running anyway (--allow-unseen): {refusal}");

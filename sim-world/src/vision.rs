@@ -208,13 +208,14 @@ pub struct VisionScore {
     pub false_positives: u64,
     /// The robots whose marker was not wholly in the image in some frames (not
     /// seen there; an agent stops a robot it has not seen for its pose timeout), by
-    /// id; empty when the camera saw everyone throughout.
-    /// The detection rate counts only the robots in view.
+    /// id; empty when the camera saw everyone throughout. A robot without a marker
+    /// counts here in every frame. The detection rate counts only the robots in
+    /// view.
     #[serde(default)]
     pub out_of_view: Vec<RobotFrames>,
     /// Over the answered frames: the robots whose marker was wholly in view and
-    /// got no pose there (the misses of the detection rate), by id; empty when
-    /// every robot in view was found.
+    /// got no pose within 0.1 m there (the misses of the detection rate), by id;
+    /// empty when every robot in view was found.
     #[serde(default)]
     pub missed: Vec<RobotFrames>,
 }
@@ -287,7 +288,7 @@ impl Scorer {
         let n = self.n.max(1) as f64;
         let r6 = |x: f64| (x * 1e6).round() / 1e6;
         let out = self.robot_frames(|_, e| !e.3);
-        let missed = self.robot_frames(|f, e| e.3 && !e.4 && f.values().any(|e| e.4));
+        let missed = self.robot_frames(|answered, e| answered && e.3 && !e.4);
         VisionScore {
             frames: self.frames.len() as u64,
             poses: self.poses,
@@ -307,15 +308,14 @@ impl Scorer {
         }
     }
 
-    /// Per robot, the frames in which `pick(frame, entry)` holds for its entry.
-    fn robot_frames(
-        &self,
-        pick: impl Fn(&BTreeMap<u32, Entry>, &Entry) -> bool,
-    ) -> Vec<RobotFrames> {
+    /// Per robot, the frames in which `pick(answered, entry)` holds for its entry,
+    /// `answered` saying whether the frame got a matched pose.
+    fn robot_frames(&self, pick: impl Fn(bool, &Entry) -> bool) -> Vec<RobotFrames> {
         let mut out: BTreeMap<u32, RobotFrames> = BTreeMap::new();
         for (&k, f) in &self.frames {
             let t = k as f64 / 1e4;
-            for (&id, _) in f.iter().filter(|(_, e)| pick(f, e)) {
+            let answered = f.values().any(|e| e.4);
+            for (&id, _) in f.iter().filter(|(_, e)| pick(answered, e)) {
                 let o = out.entry(id).or_insert(RobotFrames {
                     id,
                     frames: 0,

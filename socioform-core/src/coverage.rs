@@ -97,7 +97,8 @@ impl Scenario {
         }
         let advice = self.vision_advice(&gaps);
         Some(format!(
-            "--localization vision cannot follow {}: {gaps}. {advice} (README, Vision)",
+            "--localization vision cannot follow {}: {gaps}. {advice} (README, Vision; \
+             --allow-unseen runs it anyway)",
             self.name
         ))
     }
@@ -613,7 +614,7 @@ mod tests {
             format!(
                 "--localization vision cannot follow hall-100: {g}. Run it with \
                  --localization truth: DICT_4X4_50's 50 markers cannot mark its 104 robots and \
-                 round obstacles (README, Vision)"
+                 round obstacles (README, Vision; --allow-unseen runs it anyway)"
             )
         );
     }
@@ -773,7 +774,7 @@ mod tests {
         assert!(
             refusal.ends_with(&format!(
                 "Run it with --localization truth, or set these keys of its [camera], which \
-                 then sees it whole: {c} (README, Vision)"
+                 then sees it whole: {c} (README, Vision; --allow-unseen runs it anyway)"
             )),
             "{refusal}"
         );

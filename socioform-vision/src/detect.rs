@@ -152,9 +152,13 @@ impl Detector {
             )));
         }
         if self.rates_per_image {
+            // OpenCV truncates rate × larger side to whole pixels: half a pixel
+            // over keeps it at MIN_PERIMETER_PX. (Under 44 pixels wide and high,
+            // this is above MAX_PERIMETER_RATE and nothing is found; windows set
+            // their own rates.)
             let larger = f64::from(width.max(height));
             self.params
-                .set_min_marker_perimeter_rate(MIN_PERIMETER_PX / larger);
+                .set_min_marker_perimeter_rate((MIN_PERIMETER_PX + 0.5) / larger);
         }
         let img = Mat::new_rows_cols_with_data(height as i32, width as i32, pixels)?;
         let mut corners: Vector<Vector<Point2f>> = Vector::new();

@@ -172,7 +172,8 @@ pub struct FinderCounts {
     pub windows: u64,
     /// Markers a window did not find again.
     pub lost: u64,
-    /// Markers found again in their window by the three-threshold search.
+    /// Markers found again in their window by the three-threshold search, at the
+    /// window's scale or the other.
     pub second_tries: u64,
     /// Rejected candidates tried again, and the markers found that way.
     pub retried: u64,
@@ -459,7 +460,9 @@ impl Finder {
 
 /// `detect_markers` by `detector` in one window; corners in the frame's pixels.
 /// The window is enlarged twice when its marker is under
-/// [`FinderParams::upscale_below_px`]; `other_scale` turns that choice round.
+/// [`FinderParams::upscale_below_px`] and it has at most 2¹⁸ pixels; `other_scale`
+/// turns that choice round, and finds nothing when the window would not be
+/// enlarged for being too big or its marker at least twice that size.
 fn search_in(
     detector: &mut Detector,
     params: &FinderParams,
@@ -474,7 +477,12 @@ fn search_in(
         let row = y * width as usize;
         crop.extend_from_slice(&pixels[row + win.x0 as usize..row + win.x1 as usize]);
     }
-    let enlarge = win.side < params.upscale_below_px && ww * wh <= 1 << 18;
+    let fits = ww * wh <= 1 << 18;
+    let enlarge = win.side < params.upscale_below_px && fits;
+    if other_scale && !enlarge && !(fits && win.side < 2.0 * params.upscale_below_px) {
+        // Too big a window to enlarge, or a marker big enough at its size.
+        return Ok(Vec::new());
+    }
     let scale = if enlarge != other_scale { 2.0 } else { 1.0 };
     let (sw, sh) = ((ww as f64 * scale) as u32, (wh as f64 * scale) as u32);
     // Candidates of about the predicted marker's perimeter only: OpenCV's

@@ -192,7 +192,47 @@ fn a_vision_run_the_camera_cannot_follow_is_refused_with_exit_code_2_and_one_lin
     );
     assert!(line.contains("--localization truth"), "{line:?}");
     assert!(
-        line.ends_with("(--allow-unseen runs it anyway)"),
+        line.ends_with("(README, Vision; --allow-unseen runs it anyway)"),
         "{line:?}"
     );
+}
+
+/// With `--allow-unseen` the same run goes ahead: a warning instead of the refusal,
+/// and the report names the robot the camera never saw. Nothing else of the lab
+/// runs (`--wait-for-lab 0`): the robots stand, and the run ends with the scenario.
+#[test]
+fn allow_unseen_runs_a_vision_run_the_camera_cannot_follow() {
+    let dir = scratch("allow-unseen");
+    let file = dir.join("unseen.toml");
+    let text = with("start = [0.0, 0.43]", "start = [30.0, 0.43]")
+        .replace("duration = 30.0", "duration = 2.0");
+    std::fs::write(&file, text).expect("write");
+    let out_dir = dir.join("out");
+    let out: Output = Command::new(sim_world())
+        .args(["run", "--live", "--localization", "vision", "--no-plot"])
+        .args(["--allow-unseen", "--time-scale", "4", "--wait-for-lab", "0"])
+        .arg("--scenario")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out_dir)
+        .args(["--no-multicast-scouting", "--listen", "tcp/127.0.0.1:0"])
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run sim-world");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let report = std::fs::read_to_string(out_dir.join("report.json"));
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(out.status.code(), Some(0), "stderr:\n{stderr}");
+    assert!(
+        stderr.contains(
+            "running anyway (--allow-unseen): --localization vision cannot follow base: robot 3 \
+             starts out of the camera's image"
+        ),
+        "{stderr}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&report.expect("report.json")).expect("report");
+    let lost = &report["vision"]["out_of_view"];
+    assert_eq!(lost[0]["id"], 3, "{lost}");
+    assert_eq!(lost.as_array().map(Vec::len), Some(1), "{lost}");
 }

@@ -47,7 +47,7 @@ pub fn up(args: UpArgs) -> ExitCode {
     if args.localization == crate::cli::Localization::Vision {
         if let Some(refusal) = scenario.vision_refusal() {
             if !args.allow_unseen {
-                say(&format!("error: {refusal} (--allow-unseen runs it anyway)"));
+                say(&format!("error: {refusal}"));
                 return ExitCode::from(EXIT_USAGE);
             }
             say(&format!(

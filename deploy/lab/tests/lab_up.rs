@@ -1,5 +1,5 @@
-//! `lab up` end to end, with stand-in shell scripts for sim-world, virtual-center
-//! and agent (in a `--bin-dir`), so the launcher is tested without the real
+//! `lab up` end to end, with stand-in shell scripts for sim-world, virtual-center,
+//! agent and vlm-server (in a `--bin-dir`), so the launcher is tested without the real
 //! programs: flags, prefixed output and lab.log, the report, exit statuses,
 //! Ctrl-C and SIGTERM.
 //!
@@ -30,7 +30,9 @@ echo "a line on stderr" >&2
 case "${FAKE_SIM:-finish}" in
 finish)
   # Like the real one: wait for the agents, then run the scenario to its end.
-  for name in virtual-center agent-1 agent-2 agent-3 agent-4; do
+  names="virtual-center agent-1 agent-2 agent-3 agent-4"
+  case " $* " in *" vision "*) names="$names vlm-server" ;; esac
+  for name in $names; do
     while [ ! -e "$LAB_FAKE_DIR/$name.args" ]; do sleep 0.01; done
   done
   write_outputs; echo "scenario done"; exit 0 ;;
@@ -147,7 +149,7 @@ impl Run {
             .arg(&self.out)
             .arg("--bin-dir")
             .arg(fake_bin_dir())
-            // The stand-ins are sim-world, virtual-center and agent only.
+            // A truth run (a vision run: `vision_up`).
             .args(["--localization", "truth"])
             .args(extra)
             .env("LAB_FAKE_DIR", &self.fake)
@@ -296,7 +298,7 @@ async fn a_run_starts_everyone_prefixes_their_output_and_prints_the_report() {
 }
 
 /// `lab up` of `scenario` with the stand-ins and lab's defaults otherwise (vision).
-fn refused(run: &Run, scenario: &Path) -> Command {
+fn vision_up(run: &Run, scenario: &Path) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_lab"));
     c.args(["up", "--out"])
         .arg(&run.out)
@@ -315,7 +317,7 @@ async fn a_bad_scenario_exits_2() {
     let run = Run::new("bad-scenario");
     let bad = run.fake.join("bad.toml");
     std::fs::write(&bad, "name = \"x\"\nduration = \"long\"\n").expect("write");
-    let end = run_to_end(refused(&run, &bad)).await;
+    let end = run_to_end(vision_up(&run, &bad)).await;
     assert_eq!(end.code, Some(2));
     assert!(end.stderr.contains("bad.toml"), "{}", end.stderr);
     assert!(!run.fake.join("sim-world.args").exists());
@@ -328,13 +330,13 @@ async fn a_bad_scenario_exits_2() {
 async fn a_scenario_the_camera_cannot_follow_is_refused_with_vision() {
     let run = Run::new("unseen");
     let hall = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/hall-100.toml");
-    let end = run_to_end(refused(&run, &hall)).await;
+    let end = run_to_end(vision_up(&run, &hall)).await;
     assert_eq!(end.code, Some(2), "{}", end.stderr);
     for part in [
         "error: --localization vision cannot follow hall-100: robots 50–100 wear no marker",
         "start out of the camera's image",
         "--localization truth",
-        "(--allow-unseen runs it anyway)",
+        "(README, Vision; --allow-unseen runs it anyway)",
     ] {
         assert!(end.stderr.contains(part), "no {part:?} in {}", end.stderr);
     }
@@ -351,11 +353,11 @@ async fn allow_unseen_runs_a_scenario_the_camera_cannot_follow() {
     assert_ne!(moved, text, "R4's start is where this test expects it");
     let file = run.fake.join("r4-away.toml");
     std::fs::write(&file, moved).expect("write");
-    let end = run_to_end(refused(&run, &file)).await;
+    let end = run_to_end(vision_up(&run, &file)).await;
     assert_eq!(end.code, Some(2), "{}", end.stderr);
     assert!(!run.fake.join("sim-world.args").exists());
 
-    let mut cmd = refused(&run, &file);
+    let mut cmd = vision_up(&run, &file);
     cmd.arg("--allow-unseen")
         .env("FAKE_SIM", "finish")
         .stdin(Stdio::null())
