@@ -472,11 +472,6 @@ fn search_in(
     other_scale: bool,
 ) -> Result<Vec<Raw>, CvError> {
     let (ww, wh) = ((win.x1 - win.x0) as usize, (win.y1 - win.y0) as usize);
-    let mut crop = Vec::with_capacity(ww * wh);
-    for y in win.y0 as usize..win.y1 as usize {
-        let row = y * width as usize;
-        crop.extend_from_slice(&pixels[row + win.x0 as usize..row + win.x1 as usize]);
-    }
     let fits = ww * wh <= 1 << 18;
     let enlarge = win.side < params.upscale_below_px && fits;
     if other_scale && !enlarge && !(fits && win.side < 2.0 * params.upscale_below_px) {
@@ -484,6 +479,11 @@ fn search_in(
         return Ok(Vec::new());
     }
     let scale = if enlarge != other_scale { 2.0 } else { 1.0 };
+    let mut crop = Vec::with_capacity(ww * wh);
+    for y in win.y0 as usize..win.y1 as usize {
+        let row = y * width as usize;
+        crop.extend_from_slice(&pixels[row + win.x0 as usize..row + win.x1 as usize]);
+    }
     let (sw, sh) = ((ww as f64 * scale) as u32, (wh as f64 * scale) as u32);
     // Candidates of about the predicted marker's perimeter only: OpenCV's
     // perimeter rates are relative to the image's larger side.
