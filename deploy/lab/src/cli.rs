@@ -130,6 +130,12 @@ pub struct UpArgs {
     /// a warning
     #[arg(long)]
     pub allow_unseen: bool,
+
+    /// Wall seconds sim-world waits for every agent to report ready (a reference and
+    /// a pose of its own) before it starts the clock anyway; a robot unseen at its
+    /// start (--allow-unseen) never reports ready [default: sim-world's, 60]
+    #[arg(long, value_name = "S", value_parser = wait_seconds)]
+    pub wait_for_lab: Option<f64>,
 }
 
 /// `KEY:VALUE` with a key of plain characters; the value is for Zenoh to judge.
@@ -168,6 +174,16 @@ fn non_negative(s: &str) -> Result<f64, String> {
         Ok(x)
     } else {
         Err(format!("{x} is negative"))
+    }
+}
+
+/// sim-world takes 0 to 3600 s.
+fn wait_seconds(s: &str) -> Result<f64, String> {
+    let x = non_negative(s)?;
+    if x <= 3600.0 {
+        Ok(x)
+    } else {
+        Err(format!("{x} s is more than an hour (3600 s)"))
     }
 }
 
@@ -214,6 +230,7 @@ mod tests {
         assert_eq!(up.pose_noise_m, None);
         assert!(!up.keep_going);
         assert!(!up.allow_unseen);
+        assert_eq!(up.wait_for_lab, None);
     }
 
     #[test]
@@ -229,6 +246,9 @@ mod tests {
             &["--namespace", "a/*"],
             &["--namespace", "/a"],
             &["--localization", "gps"],
+            &["--wait-for-lab", "-1"],
+            &["--wait-for-lab", "3601"],
+            &["--wait-for-lab", "inf"],
         ] {
             let mut args = vec!["lab", "up", "--scenario", "s.toml", "--out", "o"];
             args.extend_from_slice(bad);

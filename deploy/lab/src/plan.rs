@@ -191,6 +191,9 @@ pub fn processes(
     if up.allow_unseen {
         sim.push("--allow-unseen".into());
     }
+    if let Some(s) = up.wait_for_lab {
+        sim.extend(["--wait-for-lab".into(), num(s).into()]);
+    }
     zenoh_peer(&mut sim, 0);
     let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
 
@@ -385,6 +388,18 @@ mod tests {
             &[7447, 7448, 7449],
         );
         assert!(!args(&specs[0]).contains("--foxglove"));
+    }
+
+    #[test]
+    fn wait_for_lab_is_passed_to_sim_world_when_given() {
+        let sim = |extra: &[&str]| {
+            let mut a = vec!["--localization", "truth"];
+            a.extend_from_slice(extra);
+            args(&processes(&up(&a), &bins(false), &[1], 1, &[7447, 7448, 7449])[0])
+        };
+        assert!(sim(&["--wait-for-lab", "5"]).contains("--wait-for-lab 5"));
+        assert!(sim(&["--wait-for-lab", "0.5"]).contains("--wait-for-lab 0.5"));
+        assert!(!sim(&[]).contains("--wait-for-lab"));
     }
 
     fn args(spec: &ProcSpec) -> String {

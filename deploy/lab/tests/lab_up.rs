@@ -358,7 +358,7 @@ async fn allow_unseen_runs_a_scenario_the_camera_cannot_follow() {
     assert!(!run.fake.join("sim-world.args").exists());
 
     let mut cmd = vision_up(&run, &file);
-    cmd.arg("--allow-unseen")
+    cmd.args(["--allow-unseen", "--wait-for-lab", "2"])
         .env("FAKE_SIM", "finish")
         .stdin(Stdio::null())
         .kill_on_drop(true);
@@ -375,6 +375,7 @@ async fn allow_unseen_runs_a_scenario_the_camera_cannot_follow() {
     let sim = run.args_of("sim-world");
     assert_eq!(flag(&sim, "--localization"), "vision");
     assert!(sim.contains(&"--allow-unseen".to_string()), "{sim:?}");
+    assert_eq!(flag(&sim, "--wait-for-lab"), "2");
     assert!(!run.args_of("vlm-server").is_empty());
 }
 
