@@ -6,6 +6,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use socioform_core::coverage::RobotFrames;
 use socioform_core::scenario::Scenario;
 
 use crate::metrics::{Recorder, Report};
@@ -273,19 +274,14 @@ pub fn summary(r: &Report) -> String {
             "  vision: position RMS {:.4} m (max {:.4}), heading RMS {:.2}° (max {:.2}), detection rate {:.3} over {}/{} frames answered, false positives {}\n",
             v.position_rms_m, v.position_max_m, v.heading_rms_deg, v.heading_max_deg, v.detection_rate, v.frames_answered, v.frames, v.false_positives
         ));
-        if !v.out_of_view.is_empty() {
-            let each: Vec<String> = v.out_of_view.iter().map(|o| o.to_string()).collect();
-            s.push_str(&format!(
-                "  vision: out of the camera's view (not seen there; an agent stops a robot not seen for its --pose-timeout, 0.5 s by default): {}\n",
-                each.join("; ")
-            ));
-        }
-        if !v.missed.is_empty() {
-            let each: Vec<String> = v.missed.iter().map(|o| o.to_string()).collect();
-            s.push_str(&format!(
-                "  vision: in view and not found (in frames vlm-server answered): {}\n",
-                each.join("; ")
-            ));
+        for (heading, list) in [
+            (RobotFrames::OUT_OF_VIEW, &v.out_of_view),
+            (RobotFrames::MISSED, &v.missed),
+        ] {
+            let each: Vec<String> = list.iter().map(|o| o.to_string()).collect();
+            if let Some(line) = RobotFrames::summary_line(heading, &each) {
+                s.push_str(&format!("  {line}\n"));
+            }
         }
     }
     for g in r.groups.iter().filter(|g| g.members.len() > 1) {
@@ -300,7 +296,7 @@ pub fn summary(r: &Report) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vision::{RobotFrames, VisionScore};
+    use crate::vision::VisionScore;
 
     /// The summary names the robots out of the camera's view and those in view
     /// that were not found, and says nothing of either when there were none.
@@ -332,8 +328,8 @@ mod tests {
         let s = summary(&report);
         assert!(
             s.contains(
-                "out of the camera's view (not seen there; an agent stops a robot not seen for \
-                 its --pose-timeout, 0.5 s by default): R1 in 14 frames between t = 12.3 and 13.6 s; \
+                "  vision: out of the camera's view, and so stopped once unseen for the agents' \
+                 --pose-timeout (0.5 s by default): R1 in 14 frames between t = 12.3 and 13.6 s; \
                  R2 in 1 frame, at t = 20.0 s\n"
             ),
             "{s}"

@@ -364,6 +364,22 @@ pub struct RobotFrames {
     pub last_s: f64,
 }
 
+impl RobotFrames {
+    /// What the summaries of a vision run call the robots of `vision.out_of_view`.
+    pub const OUT_OF_VIEW: &'static str = "out of the camera's view, and so stopped once \
+        unseen for the agents' --pose-timeout (0.5 s by default)";
+    /// What the summaries of a vision run call the robots of `vision.missed`.
+    pub const MISSED: &'static str = "in view and not found (in frames vlm-server answered)";
+
+    /// The summary line of one list (`OUT_OF_VIEW` or `MISSED` as `heading`), its
+    /// entries as worded by `Display` (or as a caller shows an entry it could not
+    /// read): `vision: HEADING: R4 in 12 frames …; R2 in 1 frame, …`; none when the
+    /// list is empty.
+    pub fn summary_line(heading: &str, entries: &[String]) -> Option<String> {
+        (!entries.is_empty()).then(|| format!("vision: {heading}: {}", entries.join("; ")))
+    }
+}
+
 impl fmt::Display for RobotFrames {
     /// `R4 in 12 frames between t = 80.0 and 81.1 s`, `R2 in 1 frame, at t = 5.0 s`.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {

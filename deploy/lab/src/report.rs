@@ -180,20 +180,11 @@ fn vision_lines(v: &Value) -> Vec<String> {
         show(f("frames"), 1.0, 0, ""),
         show(f("false_positives"), 1.0, 0, ""),
     )];
-    let lost = robot_frames(vis, "out_of_view");
-    if !lost.is_empty() {
-        lines.push(format!(
-            "vision: out of the camera's view, and so stopped once unseen for the agents' \
-             --pose-timeout: {}",
-            lost.join("; ")
-        ));
-    }
-    let missed = robot_frames(vis, "missed");
-    if !missed.is_empty() {
-        lines.push(format!(
-            "vision: in view and not found (in frames vlm-server answered): {}",
-            missed.join("; ")
-        ));
+    for (heading, key) in [
+        (RobotFrames::OUT_OF_VIEW, "out_of_view"),
+        (RobotFrames::MISSED, "missed"),
+    ] {
+        lines.extend(RobotFrames::summary_line(heading, &robot_frames(vis, key)));
     }
     lines
 }
@@ -291,15 +282,15 @@ mod tests {
         assert_eq!(
             lines[2],
             "vision: out of the camera's view, and so stopped once unseen for the agents' \
-             --pose-timeout: R4 in 12 frames between t = 80.0 and 81.1 s; R2 in 1 frame, at \
-             t = 5.0 s"
+             --pose-timeout (0.5 s by default): R4 in 12 frames between t = 80.0 and 81.1 s; \
+             R2 in 1 frame, at t = 5.0 s"
         );
         // An entry that does not read as one is shown as it is, with why.
         v["vision"]["out_of_view"] = json!([{ "id": "four" }]);
         let lines = summarize(&v).expect("summary");
         assert!(
             lines[2].ends_with(
-                "--pose-timeout: {\"id\":\"four\"} (invalid type: string \"four\", expected u32)"
+                "(0.5 s by default): {\"id\":\"four\"} (invalid type: string \"four\", expected u32)"
             ),
             "{}",
             lines[2]
