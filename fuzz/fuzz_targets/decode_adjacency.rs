@@ -1,0 +1,9 @@
+#![no_main]
+//! Any bytes through the decoder of `decode_adjacency`: no panic, and what is accepted is valid
+//! and round-trips (socioform_wire::fuzz::check_target).
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    socioform_wire::fuzz::check_target("decode_adjacency", data);
+});
