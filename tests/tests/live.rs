@@ -292,6 +292,18 @@ fn lab_up_with_two_robots_per_agent_process_meets_the_paper_acceptance() {
         !log.lines().any(|l| l.starts_with("agent-1 ")),
         "a process of its own for robot 1"
     );
+    // Every output lab names is there, the recording and the time series too.
+    let outputs = log
+        .lines()
+        .find(|l| l.starts_with("lab ") && l.contains("outputs in"))
+        .unwrap_or_else(|| panic!("no outputs line in {}", out.join("lab.log").display()));
+    assert!(
+        outputs.ends_with("timeseries.png, recording.mcap, lab.log"),
+        "{outputs}"
+    );
+    for f in ["timeseries.png", "recording.mcap"] {
+        assert!(out.join(f).is_file(), "no {f} in {}", out.display());
+    }
 }
 
 /// `lab up` runs the paper scenario as separate processes at time scale 4: it meets

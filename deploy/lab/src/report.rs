@@ -6,8 +6,16 @@ use std::time::{Duration, SystemTime};
 use serde_json::Value;
 use socioform_core::coverage::RobotFrames;
 
-/// The files sim-world writes into the output directory.
-pub const OUTPUTS: [&str; 3] = ["report.json", "trajectories.csv", "trajectories.png"];
+/// The files sim-world writes into the output directory (`sim-world run --live`
+/// without `--no-plot`, as lab starts it).
+pub const OUTPUTS: [&str; 5] = [
+    "report.json",
+    "trajectories.csv",
+    "trajectories.png",
+    "timeseries.png",
+    // socioform_record::FILE_NAME (the live lab test checks the recording is there).
+    "recording.mcap",
+];
 
 /// More formations than this are listed one per line.
 const INLINE_GROUPS: usize = 3;
@@ -370,7 +378,20 @@ mod tests {
         assert!(read(&dir, now)
             .expect_err("stale")
             .contains("older than this run"));
-        assert!(outputs_line(&dir).ends_with("(missing: trajectories.csv, trajectories.png)"));
+        assert!(outputs_line(&dir).ends_with(
+            "(missing: trajectories.csv, trajectories.png, timeseries.png, recording.mcap)"
+        ));
+        for f in OUTPUTS {
+            std::fs::write(dir.join(f), "x").expect("write");
+        }
+        assert_eq!(
+            outputs_line(&dir),
+            format!(
+                "outputs in {}: report.json, trajectories.csv, trajectories.png, \
+                 timeseries.png, recording.mcap, lab.log",
+                dir.display()
+            )
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
