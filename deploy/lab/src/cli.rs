@@ -171,7 +171,8 @@ fn positive(s: &str) -> Result<f64, String> {
 fn non_negative(s: &str) -> Result<f64, String> {
     let x = number(s)?;
     if x >= 0.0 {
-        Ok(x)
+        // -0 is 0: passed on as `-0`, it would read as a flag.
+        Ok(x + 0.0)
     } else {
         Err(format!("{x} is negative"))
     }
@@ -234,11 +235,24 @@ mod tests {
     }
 
     #[test]
+    fn minus_zero_reads_as_zero() {
+        for flag in ["--wait-for-lab=-0", "--pose-noise-m=-0.0"] {
+            let cli = Cli::try_parse_from(["lab", "up", "--scenario", "s", "--out", "o", flag])
+                .expect("parses");
+            let Command::Up(up) = cli.command else {
+                panic!("not up")
+            };
+            let x = up.wait_for_lab.or(up.pose_noise_m).expect("given");
+            assert!(x == 0.0 && x.is_sign_positive(), "{flag}: {x}");
+        }
+    }
+
+    #[test]
     fn bad_values_are_refused() {
         for bad in [
             &["--time-scale", "0"][..],
             &["--time-scale", "nan"],
-            &["--pose-noise-m", "-0.1"],
+            &["--pose-noise-m=-0.1"],
             &["--port", "0"],
             &["--namespace", "a b"],
             &["--cfg", "transport/link/tx/lease"],
@@ -246,7 +260,7 @@ mod tests {
             &["--namespace", "a/*"],
             &["--namespace", "/a"],
             &["--localization", "gps"],
-            &["--wait-for-lab", "-1"],
+            &["--wait-for-lab=-1"],
             &["--wait-for-lab", "3601"],
             &["--wait-for-lab", "inf"],
         ] {

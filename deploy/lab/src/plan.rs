@@ -392,14 +392,24 @@ mod tests {
 
     #[test]
     fn wait_for_lab_is_passed_to_sim_world_when_given() {
-        let sim = |extra: &[&str]| {
+        // The value that follows the flag in sim-world's arguments, if it is there.
+        let passed = |extra: &[&str]| {
             let mut a = vec!["--localization", "truth"];
             a.extend_from_slice(extra);
-            args(&processes(&up(&a), &bins(false), &[1], 1, &[7447, 7448, 7449])[0])
+            let spec = &processes(&up(&a), &bins(false), &[1], 1, &[7447, 7448, 7449])[0];
+            let v: Vec<String> = spec
+                .args
+                .iter()
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect();
+            v.iter()
+                .position(|a| a == "--wait-for-lab")
+                .map(|i| v[i + 1].clone())
         };
-        assert!(sim(&["--wait-for-lab", "5"]).contains("--wait-for-lab 5"));
-        assert!(sim(&["--wait-for-lab", "0.5"]).contains("--wait-for-lab 0.5"));
-        assert!(!sim(&[]).contains("--wait-for-lab"));
+        assert_eq!(passed(&["--wait-for-lab", "5"]).as_deref(), Some("5"));
+        assert_eq!(passed(&["--wait-for-lab", "0.5"]).as_deref(), Some("0.5"));
+        assert_eq!(passed(&["--wait-for-lab=-0"]).as_deref(), Some("0"));
+        assert_eq!(passed(&[]), None);
     }
 
     fn args(spec: &ProcSpec) -> String {
