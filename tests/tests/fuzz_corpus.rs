@@ -16,20 +16,27 @@ fn every_seed_of_every_fuzz_target_replays_without_a_crash() {
         let dir = corpus.join(target);
         let entries = std::fs::read_dir(&dir)
             .unwrap_or_else(|e| panic!("no seed corpus at {}: {e}", dir.display()));
-        let mut n = 0;
+        let (mut n, mut accepted) = (0, 0);
         for entry in entries {
             let path = entry.expect("corpus entry").path();
             let bytes = std::fs::read(&path).expect("seed");
-            if target == "scenario_toml" {
-                if let Ok(text) = std::str::from_utf8(&bytes) {
-                    let _ = socioform_core::scenario::Scenario::from_toml_str(text, "seed.toml");
-                }
+            let ok = if target == "scenario_toml" {
+                std::str::from_utf8(&bytes).is_ok_and(|text| {
+                    socioform_core::scenario::Scenario::from_toml_str(text, "seed.toml").is_ok()
+                })
             } else {
-                assert!(socioform_wire::fuzz::check_target(target, &bytes));
-            }
+                socioform_wire::fuzz::check_target(target, &bytes)
+                    .unwrap_or_else(|| panic!("no check for {target}"))
+            };
             n += 1;
+            accepted += usize::from(ok);
         }
-        assert!(n > 0, "{} has no seeds", dir.display());
+        // The seeds lead the fuzzer down both roads: accepted and refused.
+        assert!(
+            accepted > 0 && accepted < n,
+            "{}: {accepted} of {n} seeds accepted",
+            dir.display()
+        );
         replayed += n;
     }
     println!("replayed {replayed} seeds");
