@@ -237,7 +237,11 @@ pub async fn run_live(
 
     // Gather: publish the instant t = 0 until every agent has a reference and a pose.
     let gather_until = Instant::now() + Duration::from_secs_f64(opts.wait_for_lab.max(0.0));
-    tracing::info!(robots = ids.len(), "waiting for the lab to gather");
+    tracing::info!(
+        robots = ids.len(),
+        wait_s = opts.wait_for_lab,
+        "waiting for the lab to gather"
+    );
     let mut interrupted = false;
     loop {
         publish_instant(
@@ -278,7 +282,11 @@ pub async fn run_live(
                         .collect()
                 })
                 .unwrap_or_default();
-            tracing::warn!(?missing, "not every agent is ready; starting anyway");
+            tracing::warn!(
+                ?missing,
+                waited_s = opts.wait_for_lab,
+                "not every agent is ready; starting anyway"
+            );
             break;
         }
         tokio::select! {
