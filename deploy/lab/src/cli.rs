@@ -112,10 +112,10 @@ pub struct UpArgs {
     pub cfg: Vec<String>,
 
     /// Robots hosted by each agent process, in the scenario's order (`agent --ids`).
-    /// 1 is one process per robot. [default: 1 while that is at most 5 agent
+    /// 1 is one process per robot. [default: 1 while that is at most 12 agent
     /// processes per core; beyond, the fewest robots per process that keeps within
-    /// it, e.g. 10 for hall-100.toml on 2 cores]. Given, it is what lab starts, with
-    /// a warning beyond 5 agent processes per core
+    /// it, e.g. 5 for hall-100.toml on 2 cores]. Given, it is what lab starts, with
+    /// a warning beyond 12 agent processes per core
     #[arg(long, value_name = "K", value_parser = clap::value_parser!(u32).range(1..))]
     pub robots_per_agent: Option<u32>,
 

@@ -76,14 +76,15 @@ pub fn process_count(localization: Localization, robots: usize, per_agent: u32) 
 }
 
 /// Agent processes per core that one `lab up` mesh of peers is known to carry
-/// (every process links to every other). Measured on 2 cores with `hall-100.toml`
-/// (`--localization truth --time-scale 4`, before the recording's scene was typed,
-/// which now lets 10 keep 4×): 10 agent processes ran it at 3.1× real time,
-/// 100/100 goals in 264 s simulated; 25 at 2.5×, robots degraded and
-/// holding on late neighbours' states and references, 100/100 goals in 346 s; 50
-/// at 1.3×, 4 of them not ready when sim-world's wait ended, 98/100 goals; 100
-/// never got going.
-pub const AGENTS_PER_CORE: usize = 5;
+/// (every process links to every other). Measured with `hall-100.toml`
+/// (`--localization truth --time-scale 4`, release builds of `a9634cc`): on 2 cores
+/// 20, 25 and 34 agent processes (`--robots-per-agent` 5, 4, 3) kept the requested
+/// 4×, 264 s simulated in 73 s, 100/100 goals, 0 overlaps, the run with 20 using
+/// about half of the two cores; 50 (`2`) ran at 2.8×, the cores saturated; 100 never got going
+/// (sim-world started without 48 of them ready after its 60 s wait, then ran at
+/// 0.08–0.09×). On 1 core (`taskset -c 0`), 12 (`9`) kept 4× using under two thirds
+/// of it. 12 per core leaves room for vision and a busier machine.
+pub const AGENTS_PER_CORE: usize = 12;
 
 /// The fewest robots per agent process that keeps `robots` within the agent
 /// processes `cores` carry in one mesh ([`AGENTS_PER_CORE`]; no core count known
@@ -259,42 +260,42 @@ mod tests {
 
     #[test]
     fn a_mesh_too_large_for_the_cores_is_warned_of_with_a_grouping_that_fits() {
-        // 5 agent processes per core.
+        // 12 agent processes per core.
         assert_eq!(crowded(4, 1, 2), None);
-        assert_eq!(crowded(10, 1, 2), None);
-        assert_eq!(crowded(100, 10, 2), None);
+        assert_eq!(crowded(24, 1, 2), None);
+        assert_eq!(crowded(100, 5, 2), None);
         assert_eq!(
             crowded(100, 1, 2).as_deref(),
             Some(
                 "100 agent processes on 2 cores: a mesh of peers this large may never get \
-                 going here (each process links to every other); --robots-per-agent 10 \
-                 starts 10 instead"
+                 going here (each process links to every other); --robots-per-agent 5 \
+                 starts 20 instead"
             )
         );
-        // 25 robots, 3 per process: 9 processes, the fewest robots per process
-        // that stays within 10.
-        let w = crowded(25, 2, 2).expect("13 agent processes on 2 cores");
-        assert!(w.starts_with("13 agent processes on 2 cores"), "{w}");
-        assert!(w.ends_with("--robots-per-agent 3 starts 9 instead"), "{w}");
+        // 60 robots, 2 per process: 30 processes; 3 per process, 20, is the fewest
+        // robots per process that stays within 24.
+        let w = crowded(60, 2, 2).expect("30 agent processes on 2 cores");
+        assert!(w.starts_with("30 agent processes on 2 cores"), "{w}");
+        assert!(w.ends_with("--robots-per-agent 3 starts 20 instead"), "{w}");
         // No core count known: one core.
-        assert!(crowded(6, 1, 0).is_some());
-        let w = crowded(6, 1, 1).expect("6 on 1 core");
-        assert!(w.starts_with("6 agent processes on 1 core: "), "{w}");
-        assert_eq!(crowded(5, 1, 0), None);
+        assert!(crowded(13, 1, 0).is_some());
+        let w = crowded(13, 1, 1).expect("13 on 1 core");
+        assert!(w.starts_with("13 agent processes on 1 core: "), "{w}");
+        assert_eq!(crowded(12, 1, 0), None);
     }
 
     #[test]
     fn by_default_robots_are_grouped_only_beyond_what_the_cores_carry() {
-        // One process per robot while that is at most 5 per core.
+        // One process per robot while that is at most 12 per core.
         assert_eq!(robots_per_agent(4, None, 2), 1);
-        assert_eq!(robots_per_agent(10, None, 2), 1);
-        assert_eq!(robots_per_agent(5, None, 0), 1);
+        assert_eq!(robots_per_agent(24, None, 2), 1);
+        assert_eq!(robots_per_agent(12, None, 0), 1);
         // Beyond, the fewest robots per process within it, and then no warning.
-        assert_eq!(robots_per_agent(11, None, 2), 2);
-        assert_eq!(robots_per_agent(100, None, 2), 10);
-        assert_eq!(robots_per_agent(100, None, 8), 3);
-        assert_eq!(robots_per_agent(6, None, 0), 2);
-        for (robots, cores) in [(11, 2), (100, 2), (100, 8), (25, 2), (1000, 1), (6, 0)] {
+        assert_eq!(robots_per_agent(25, None, 2), 2);
+        assert_eq!(robots_per_agent(100, None, 2), 5);
+        assert_eq!(robots_per_agent(100, None, 8), 2);
+        assert_eq!(robots_per_agent(13, None, 0), 2);
+        for (robots, cores) in [(25, 2), (100, 2), (100, 8), (60, 2), (1000, 1), (13, 0)] {
             let k = robots_per_agent(robots, None, cores);
             assert_eq!(
                 crowded(robots, k, cores),
