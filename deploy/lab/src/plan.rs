@@ -80,9 +80,9 @@ pub fn process_count(localization: Localization, robots: usize, per_agent: u32) 
 /// (`--localization truth --time-scale 4`, release builds of `a9634cc`): on 2 cores
 /// 20, 25 and 34 agent processes (`--robots-per-agent` 5, 4, 3) kept the requested
 /// 4×, 264 s simulated in 73 s, 100/100 goals, 0 overlaps, the run with 20 using
-/// about half of the two cores; 50 (`2`) ran at 2.8×, the cores saturated; 100 never got going
-/// (sim-world started without 48 of them ready after its 60 s wait, then ran at
-/// 0.08–0.09×). On 1 core (`taskset -c 0`), 12 (`9`) kept 4× using under two thirds
+/// about half of the two cores; 50 (`2`) ran at 2.8×, the cores saturated; 100
+/// never got going (sim-world started without 48 of them ready after its 60 s
+/// wait, then ran at 0.08–0.09×). On 1 core (`taskset -c 0`), 12 (`9`) kept 4× using under two thirds
 /// of it. 12 per core leaves room for vision and a busier machine.
 pub const AGENTS_PER_CORE: usize = 12;
 
