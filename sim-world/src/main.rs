@@ -53,7 +53,7 @@ enum Command {
         #[arg(long, default_value_t = 0.0)]
         pose_noise_deg: f64,
         /// Live: wall seconds to wait for every agent to be ready before starting anyway
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = socioform_core::coverage::WAIT_FOR_LAB_S)]
         wait_for_lab: f64,
         /// Live: a robot with no command newer than this (simulated s) stands
         #[arg(long, default_value_t = 0.5)]

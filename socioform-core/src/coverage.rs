@@ -39,6 +39,11 @@ pub const SUGGEST_MARGIN_M: f64 = 0.5;
 /// The widest image suggested: 3 pixels across to 1 down.
 const MAX_ASPECT: f64 = 3.0;
 
+/// How long sim-world's live run waits by default for every agent to report ready
+/// (a reference and a pose of its own) before it starts the clock anyway (wall
+/// seconds; its `--wait-for-lab`).
+pub const WAIT_FOR_LAB_S: f64 = 60.0;
+
 /// Robots and round obstacles the camera cannot localize where the run needs
 /// them; all empty when it can. Ids in the scenario's order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -63,6 +68,53 @@ pub struct VisionGaps {
 }
 
 impl VisionGaps {
+    /// The robots no pose is found for at their start, in a vision run: no marker,
+    /// or out of the image. Their agents never report ready. Ids ascending.
+    pub fn never_ready(&self) -> Vec<u32> {
+        let mut v: Vec<u32> = self
+            .robots_unmarked
+            .iter()
+            .chain(&self.starts_unseen)
+            .copied()
+            .collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// For a vision run made anyway (`--allow-unseen`) with robots that never
+    /// report ready: how long sim-world will wait for them before its clock starts,
+    /// `wait_s` when given (`--wait-for-lab`), else its default. `None` when every
+    /// robot is seen at its start.
+    pub fn gather_line(&self, wait_s: Option<f64>) -> Option<String> {
+        let late = self.never_ready();
+        if late.is_empty() {
+            return None;
+        }
+        let (who, plural) = named("robot", &late);
+        let (is, its, it) = if plural {
+            ("are", "their", "them")
+        } else {
+            ("is", "its", "it")
+        };
+        let agents = if plural { "agents" } else { "agent" };
+        let never = if plural {
+            "never report"
+        } else {
+            "never reports"
+        };
+        let wait = match wait_s {
+            Some(s) => format!("{s} s (--wait-for-lab)"),
+            None => format!(
+                "{WAIT_FOR_LAB_S} s (--wait-for-lab's default; --wait-for-lab S shortens it)"
+            ),
+        };
+        Some(format!(
+            "{who} {is} not seen at {its} start (no marker, or out of the image), so {its} \
+             {agents} {never} ready: sim-world waits {wait} before it starts the clock \
+             without {it}"
+        ))
+    }
+
     /// True when the camera can localize everything, everywhere the run needs it.
     pub fn is_empty(&self) -> bool {
         self.robots_unmarked.is_empty()
@@ -887,6 +939,45 @@ mod tests {
         s.camera.marker_size = 0.5;
         let c = seen_under_suggestion(&s);
         assert!(c.entry.width <= 3 * c.entry.height + 16, "{c}");
+    }
+
+    #[test]
+    fn robots_unseen_at_their_start_are_the_ones_never_ready() {
+        let g = VisionGaps {
+            robots_unmarked: vec![9, 2],
+            starts_unseen: vec![4],
+            paths_unseen: vec![(7, 3.0)],
+            ..VisionGaps::default()
+        };
+        assert_eq!(g.never_ready(), vec![2, 4, 9]);
+        assert_eq!(
+            g.gather_line(None).as_deref(),
+            Some(
+                "robots 2, 4, 9 are not seen at their start (no marker, or out of the \
+                 image), so their agents never report ready: sim-world waits 60 s \
+                 (--wait-for-lab's default; --wait-for-lab S shortens it) before it starts \
+                 the clock without them"
+            )
+        );
+        let one = VisionGaps {
+            starts_unseen: vec![4],
+            ..VisionGaps::default()
+        };
+        assert_eq!(
+            one.gather_line(Some(2.5)).as_deref(),
+            Some(
+                "robot 4 is not seen at its start (no marker, or out of the image), so its \
+                 agent never reports ready: sim-world waits 2.5 s (--wait-for-lab) before it \
+                 starts the clock without it"
+            )
+        );
+        let walks_out = VisionGaps {
+            paths_unseen: vec![(7, 3.0)],
+            obstacles_unseen: vec![1],
+            ..VisionGaps::default()
+        };
+        assert!(walks_out.never_ready().is_empty());
+        assert_eq!(walks_out.gather_line(None), None);
     }
 
     #[test]

@@ -234,6 +234,27 @@ mod tests {
         assert_eq!(up.wait_for_lab, None);
     }
 
+    /// The help of --wait-for-lab gives sim-world's default as sim-world has it.
+    #[test]
+    fn wait_for_lab_help_gives_sim_worlds_default() {
+        let mut cli = Cli::command();
+        let up = cli.find_subcommand_mut("up").expect("up");
+        let arg = up
+            .get_arguments()
+            .find(|a| a.get_id() == "wait_for_lab")
+            .expect("--wait-for-lab");
+        let help = arg
+            .get_long_help()
+            .or(arg.get_help())
+            .expect("help")
+            .to_string();
+        let default = format!(
+            "[default: sim-world's, {}]",
+            socioform_core::coverage::WAIT_FOR_LAB_S
+        );
+        assert!(help.contains(&default), "{help:?} lacks {default:?}");
+    }
+
     #[test]
     fn minus_zero_reads_as_zero() {
         for flag in ["--wait-for-lab=-0", "--pose-noise-m=-0.0"] {

@@ -53,6 +53,9 @@ pub fn up(args: UpArgs) -> ExitCode {
             say(&format!(
                 "warning: running anyway (--allow-unseen): {refusal}"
             ));
+            if let Some(line) = scenario.vision_gaps().gather_line(args.wait_for_lab) {
+                say(&format!("warning: {line}"));
+            }
         }
     }
     let ids: Vec<u32> = scenario.robots.iter().map(|r| r.id).collect();

@@ -372,6 +372,15 @@ async fn allow_unseen_runs_a_scenario_the_camera_cannot_follow() {
         "{}",
         end.stderr
     );
+    assert!(
+        end.stderr.contains(
+            "warning: robot 4 is not seen at its start (no marker, or out of the image), so \
+             its agent never reports ready: sim-world waits 2 s (--wait-for-lab) before it \
+             starts the clock without it"
+        ),
+        "{}",
+        end.stderr
+    );
     let sim = run.args_of("sim-world");
     assert_eq!(flag(&sim, "--localization"), "vision");
     assert!(sim.contains(&"--allow-unseen".to_string()), "{sim:?}");
