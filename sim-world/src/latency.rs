@@ -2,8 +2,10 @@
 //! bench-latency`): this process publishes, at a rate, the poses of N robots as
 //! the lab's localizer does (the instant in one `<ns>/vlm/poses` message, then each
 //! pose on its own key) and a reference for each; one `agent --ids 1-N` process
-//! answers each pose with a command (its batch on `<ns>/agent/1/cmds`, then each on
-//! `<ns>/robot/<id>/cmd` 2 ms later); the latency is the time from publishing a pose until the
+//! (or one per K robots, `--robots-per-agent K`, as `lab up` groups them)
+//! answers each pose with a command (its batch on `<ns>/agent/<host>/cmds`, then
+//! each on `<ns>/robot/<id>/cmd` 2 ms later; an agent of one robot puts only the
+//! latter); the latency is the time from publishing a pose until the
 //! first command that answers it arrives here, split by the agent's decision (the
 //! command's stamp; on loopback both processes read the same wall clock) into the
 //! way out and the way back. The baselines, measured in the same
@@ -46,12 +48,15 @@ const CLASSIC_PERIOD: Duration = Duration::from_millis(2);
 pub struct LatencyLine {
     pub bench: &'static str,
     pub robots: usize,
+    /// The agent processes that host the robots (`--robots-per-agent`; one by
+    /// default).
+    pub agent_processes: usize,
     pub rate_hz: f64,
     /// The turns the run and each baseline took (see `SEGMENT_SECONDS`).
     pub segments: usize,
     pub samples: usize,
-    /// Of `samples`, those whose command came first in the agent's batch
-    /// (`<ns>/agent/1/cmds`) rather than on its own key.
+    /// Of `samples`, those whose command came first in an agent's batch
+    /// (`<ns>/agent/<host>/cmds`) rather than on its own key.
     pub answered_by_batch: usize,
     pub lost: usize,
     pub p50_ms: f64,
@@ -92,12 +97,15 @@ pub struct LatencyLine {
     /// the run's.
     pub ratio_to_rate_target: f64,
     /// p99 over (2 × the per-robot-pattern ping-pong's p99 + `robots` control steps,
-    /// since one agent process answers the whole tick): ≤ 1 meets the target
+    /// as if one agent process answered the whole tick): ≤ 1 meets the target
     /// against a baseline under the same load.
     pub ratio_to_burst_target: f64,
+    /// The resident memory of the largest agent process (MiB).
     pub agent_rss_mib: f64,
-    /// The agent process's CPU time (user and system) over the run's turns, per
-    /// tick (ms): what answering one tick of `robots` poses costs it.
+    /// Of all the agent processes together (MiB).
+    pub agent_rss_mib_total: f64,
+    /// The agent processes' CPU time (user and system, all of them) over the run's
+    /// turns, per tick (ms): what answering one tick of `robots` poses costs them.
     pub agent_cpu_ms_per_tick: f64,
     /// The robot states heard from the agent over the whole count: this process
     /// subscribes to them as sim-world does, so the agent's states travel as in
@@ -454,9 +462,71 @@ fn row_scenario(n: usize) -> String {
     s
 }
 
-/// Runs the benchmark for each robot count.
+/// One agent process of the run, hosting robots `ids.0..=ids.1`; killed when
+/// dropped.
+struct Agent(std::process::Child);
+
+impl Agent {
+    fn start(
+        bin: &Path,
+        scenario: &Path,
+        ids: (u32, u32),
+        port: u16,
+        extra: &[String],
+        dir: &Path,
+    ) -> anyhow::Result<Agent> {
+        let (a, b) = ids;
+        let child = std::process::Command::new(bin)
+            .env(
+                "RUST_LOG",
+                std::env::var("SOCIOFORM_BENCH_AGENT_LOG").unwrap_or_else(|_| "warn".into()),
+            )
+            .arg("--scenario")
+            .arg(scenario)
+            .args(["--ids", &format!("{a}-{b}"), "--rate", "1000"])
+            // Idle through the baselines' turns without calling its robots blind.
+            .args(["--pose-timeout", "30", "--other-pose-timeout", "30"])
+            .args(["--other-pose-forget", "30", "--reference-timeout", "30"])
+            .args(["--neighbour-timeout", "30"])
+            .args([
+                "--connect",
+                &format!("tcp/127.0.0.1:{port}"),
+                "--listen",
+                "tcp/127.0.0.1:0",
+            ])
+            .args(["--no-multicast-scouting", "--namespace", "latency"])
+            .args(extra.iter().flat_map(|kv| ["--cfg", kv.as_str()]))
+            .stderr(
+                std::fs::File::create(dir.join(format!("agent-{a}.log")))
+                    .map(std::process::Stdio::from)
+                    .unwrap_or_else(|_| std::process::Stdio::null()),
+            )
+            .spawn()
+            .with_context(|| format!("start {}", bin.display()))?;
+        Ok(Agent(child))
+    }
+
+    fn cpu_ms(&self) -> f64 {
+        cpu_ms(self.0.id())
+    }
+
+    fn rss_mib(&self) -> f64 {
+        rss_mib(self.0.id())
+    }
+}
+
+impl Drop for Agent {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs the benchmark for each robot count, its robots hosted by one agent
+/// process, or by one per `per_agent` robots.
 pub async fn bench_latency(
     counts: &[usize],
+    per_agent: Option<usize>,
     rate_hz: f64,
     seconds: f64,
     agent_bin: &Path,
@@ -465,6 +535,11 @@ pub async fn bench_latency(
     let step_us = control_step_time();
     let mut lines = Vec::new();
     for &n in counts {
+        // The agent processes' robots: ids 1..=n in runs of `per_agent`.
+        let k = per_agent.unwrap_or(n).clamp(1, n.max(1));
+        let hosts: Vec<(u32, u32)> = (0..n.div_ceil(k))
+            .map(|g| ((g * k + 1) as u32, ((g + 1) * k).min(n) as u32))
+            .collect();
         let dir: PathBuf =
             std::env::temp_dir().join(format!("socioform-latency-{}-{n}", std::process::id()));
         std::fs::create_dir_all(&dir)?;
@@ -548,41 +623,30 @@ pub async fn bench_latency(
             })
             .await?
         };
-        // As sim-world does (`Bus::expect`), and the agent's batch key.
+        // As sim-world does (`Bus::expect`), and the agents' batch keys.
         let _expected = bus
             .expect(
                 (1..=n as u32)
                     .flat_map(|id| [keys.robot_cmd(id), keys.robot_state(id)])
-                    .chain([keys.cmd_batch(1)]),
+                    .chain(
+                        hosts
+                            .iter()
+                            .filter(|(a, b)| b > a)
+                            .map(|&(a, _)| keys.cmd_batch(a)),
+                    ),
             )
             .await?;
-        let mut agent = std::process::Command::new(agent_bin)
-            .env(
-                "RUST_LOG",
-                std::env::var("SOCIOFORM_BENCH_AGENT_LOG").unwrap_or_else(|_| "warn".into()),
-            )
-            .arg("--scenario")
-            .arg(&scenario_path)
-            .args(["--ids", &format!("1-{n}"), "--rate", "1000"])
-            // Idle through the baselines' turns without calling its robots blind.
-            .args(["--pose-timeout", "30", "--other-pose-timeout", "30"])
-            .args(["--other-pose-forget", "30", "--reference-timeout", "30"])
-            .args(["--neighbour-timeout", "30"])
-            .args([
-                "--connect",
-                &format!("tcp/127.0.0.1:{port}"),
-                "--listen",
-                "tcp/127.0.0.1:0",
-            ])
-            .args(["--no-multicast-scouting", "--namespace", "latency"])
-            .args(extra.iter().flat_map(|kv| ["--cfg", kv.as_str()]))
-            .stderr(
-                std::fs::File::create(dir.join("agent.log"))
-                    .map(std::process::Stdio::from)
-                    .unwrap_or_else(|_| std::process::Stdio::null()),
-            )
-            .spawn()
-            .with_context(|| format!("start {}", agent_bin.display()))?;
+        let mut agents = Vec::with_capacity(hosts.len());
+        for &(a, b) in &hosts {
+            agents.push(Agent::start(
+                agent_bin,
+                &scenario_path,
+                (a, b),
+                port,
+                extra,
+                &dir,
+            )?);
+        }
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         // Publishers declared once per key, as sim-world and virtual-center do.
         let mut publishers = Vec::with_capacity(n);
@@ -685,7 +749,7 @@ pub async fn bench_latency(
         let mut agent_cpu = 0.0;
         for k in 0..segments {
             let these = segment.min(ticks - k * segment);
-            let cpu_before = cpu_ms(agent.id());
+            let cpu_before: f64 = agents.iter().map(Agent::cpu_ms).sum();
             let mut next = Instant::now();
             for tick in 0..=these {
                 let t0 = Instant::now();
@@ -710,7 +774,7 @@ pub async fn bench_latency(
                 lost += g.len();
                 g.clear();
             }
-            agent_cpu += cpu_ms(agent.id()) - cpu_before;
+            agent_cpu += agents.iter().map(Agent::cpu_ms).sum::<f64>() - cpu_before;
             single.extend(
                 raw.round_trips(1, CLASSIC_PERIOD, classic_per_segment, 1)
                     .await?,
@@ -720,9 +784,8 @@ pub async fn bench_latency(
         }
         raw.close().await;
         let publish_p50 = quantile(&mut publish_ms, 0.5);
-        let rss = rss_mib(agent.id());
-        let _ = agent.kill();
-        let _ = agent.wait();
+        let rss: Vec<f64> = agents.iter().map(Agent::rss_mib).collect();
+        drop(agents);
         let answers = latencies.lock().map_err(|_| anyhow!("lock"))?.clone();
         let column = |k: usize| answers.iter().map(|a| a[k]).collect::<Vec<f64>>();
         let (mut l, mut out_ms, mut back_ms) = (column(0), column(1), column(2));
@@ -736,6 +799,7 @@ pub async fn bench_latency(
         lines.push(LatencyLine {
             bench: "latency",
             robots: n,
+            agent_processes: hosts.len(),
             rate_hz,
             segments,
             samples: l.len(),
@@ -759,7 +823,8 @@ pub async fn bench_latency(
             ratio_to_target: r(p99 / (2.0 * rtt99 + step_us / 1e3)),
             ratio_to_rate_target: r(p99 / (2.0 * rate99 + step_us / 1e3)),
             ratio_to_burst_target: r(p99 / (2.0 * burst99 + n as f64 * step_us / 1e3)),
-            agent_rss_mib: r(rss),
+            agent_rss_mib: r(rss.iter().copied().fold(0.0, f64::max)),
+            agent_rss_mib_total: r(rss.iter().sum()),
             // Each turn publishes one tick more than it records.
             agent_cpu_ms_per_tick: r(agent_cpu / (ticks + segments) as f64),
             states_heard: states.load(std::sync::atomic::Ordering::Relaxed),

@@ -106,9 +106,13 @@ enum Command {
     /// End-to-end latency over Zenoh on loopback: pose published → answering command
     /// received, beside a raw Zenoh round trip; one JSON line per robot count
     BenchLatency {
-        /// Robot counts (all hosted by one agent process), comma separated
+        /// Robot counts, comma separated
         #[arg(long, value_delimiter = ',', default_value = "4,100")]
         robots: Vec<usize>,
+        /// Robots each agent process hosts [default: all of them, in one process];
+        /// 1 is one process per robot, as `lab up` starts a few robots
+        #[arg(long, value_name = "K", value_parser = clap::value_parser!(u32).range(1..=1000))]
+        robots_per_agent: Option<u32>,
         /// Poses per second per robot
         #[arg(long, default_value_t = 10.0)]
         rate: f64,
@@ -349,6 +353,7 @@ fn main() -> ExitCode {
         }
         Command::BenchLatency {
             robots,
+            robots_per_agent,
             rate,
             seconds,
             agent,
@@ -359,7 +364,12 @@ fn main() -> ExitCode {
                 None => std::env::current_exe()?.with_file_name("agent"),
             };
             let lines = runtime()?.block_on(sim_world::latency::bench_latency(
-                &robots, rate, seconds, &agent, &cfg,
+                &robots,
+                robots_per_agent.map(|k| k as usize),
+                rate,
+                seconds,
+                &agent,
+                &cfg,
             ))?;
             for l in lines {
                 println!("{}", serde_json::to_string(&l)?);

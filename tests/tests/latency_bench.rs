@@ -23,6 +23,11 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
     let int = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
     let num = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
     assert_eq!(int("robots"), robots);
+    assert_eq!(
+        int("agent_processes"),
+        1,
+        "one agent process by default: {v}"
+    );
     // 3 s at 10 Hz in turns of 2 s: two turns, 30 ticks of 3 poses each.
     assert_eq!(int("segments"), 2);
     let (samples, lost) = (int("samples"), int("lost"));
@@ -51,6 +56,7 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
         "ratio_to_rate_target",
         "ratio_to_burst_target",
         "agent_rss_mib",
+        "agent_rss_mib_total",
     ] {
         let x = num(k);
         assert!(x.is_finite() && x > 0.0, "{k} = {x} in {v}");
@@ -86,4 +92,44 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
     assert!(num("from_decision_p99_ms") >= num("from_decision_p50_ms"));
     assert!(num("p99_ms") >= num("p50_ms"));
     assert!(num("raw_rtt_p99_ms") >= num("raw_rtt_p50_ms"));
+}
+
+/// With `--robots-per-agent 1` each robot has its own agent process, as `lab up`
+/// starts a few robots: every command comes on its robot's own key (an agent of
+/// one robot puts no batch), and the memory of all the processes is counted.
+#[test]
+fn bench_latency_runs_one_agent_process_per_robot() {
+    let robots = 2;
+    let out = Command::new(socioform_tests::binary("sim-world"))
+        .args(["bench-latency", "--robots", &robots.to_string()])
+        .args(["--robots-per-agent", "1", "--rate", "10", "--seconds", "2"])
+        .output()
+        .expect("run sim-world bench-latency");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "bench-latency failed: {stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON line");
+    let int = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
+    let num = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
+    assert_eq!(int("agent_processes"), robots, "{v}");
+    let (samples, lost) = (int("samples"), int("lost"));
+    assert_eq!(samples + lost, 20 * robots, "every registered pose: {v}");
+    assert!(lost * 10 <= samples + lost, "most poses answered: {v}");
+    assert_eq!(int("answered_by_batch"), 0, "no agent puts a batch: {v}");
+    assert_eq!(int("copied_to_own_key"), samples, "{v}");
+    let (one, all) = (num("agent_rss_mib"), num("agent_rss_mib_total"));
+    assert!(one > 0.0 && all > one, "two processes' memory: {v}");
+    assert!(int("states_heard") > 0, "{v}");
+}
+
+/// A group size of 0 is refused before anything starts.
+#[test]
+fn bench_latency_refuses_zero_robots_per_agent() {
+    let out = Command::new(socioform_tests::binary("sim-world"))
+        .args(["bench-latency", "--robots", "2", "--robots-per-agent", "0"])
+        .output()
+        .expect("run sim-world bench-latency");
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--robots-per-agent"), "{stderr}");
 }
