@@ -23,7 +23,9 @@ struct Cli {
 #[derive(Subcommand)]
 #[allow(clippy::large_enum_variant)] // parsed once at start-up
 enum Command {
-    /// Run a scenario headless in one process and write trajectories.csv, report.json and trajectories.png
+    /// Run a scenario headless in one process (or, with --live, as the lab's stand-in for
+    /// the robots) and write trajectories.csv, report.json, trajectories.png,
+    /// timeseries.png and recording.mcap
     Run {
         /// Scenario file (TOML), e.g. deploy/scenarios/paper-fig10.toml
         #[arg(long)]
@@ -31,7 +33,7 @@ enum Command {
         /// Output directory (created if missing)
         #[arg(long)]
         out: PathBuf,
-        /// Do not draw trajectories.png
+        /// Do not draw the plots (trajectories.png, timeseries.png)
         #[arg(long)]
         no_plot: bool,
         /// Run live: integrate the commands of agent processes over Zenoh instead of
@@ -40,36 +42,56 @@ enum Command {
         live: bool,
         /// Live: simulated seconds per wall second; the simulation clock is
         /// published on <ns>/sim/clock and every process follows it
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(
+            long,
+            allow_negative_numbers = true,
+            requires = "live",
+            default_value_t = 1.0
+        )]
         time_scale: f64,
         /// Live: where poses come from: truth (published here, from ground truth
         /// with --pose-noise-m) or vision (published by vlm-server)
-        #[arg(long, default_value = "truth", value_parser = ["truth", "vision"])]
+        #[arg(long, requires = "live", default_value = "truth", value_parser = ["truth", "vision"])]
         localization: String,
         /// Live: standard deviation of the position noise of published poses (m)
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(
+            long,
+            allow_negative_numbers = true,
+            requires = "live",
+            default_value_t = 0.0
+        )]
         pose_noise_m: f64,
         /// Live: standard deviation of the heading noise of published poses (degrees)
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(
+            long,
+            allow_negative_numbers = true,
+            requires = "live",
+            default_value_t = 0.0
+        )]
         pose_noise_deg: f64,
         /// Live: wall seconds to wait for every agent to be ready before starting anyway
-        #[arg(long, default_value_t = socioform_core::coverage::WAIT_FOR_LAB_S)]
+        #[arg(long, allow_negative_numbers = true, requires = "live", default_value_t = socioform_core::run_limits::WAIT_FOR_LAB_S)]
         wait_for_lab: f64,
         /// Live: a robot with no command newer than this (simulated s) stands
-        #[arg(long, default_value_t = 0.5)]
+        #[arg(
+            long,
+            allow_negative_numbers = true,
+            requires = "live",
+            default_value_t = 0.5
+        )]
         cmd_timeout: f64,
         /// Live: seed of the pose noise
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, requires = "live", default_value_t = 1)]
         seed: u64,
         /// Live, vision: run a scenario the camera cannot follow (a robot or round
         /// obstacle without a marker, or out of the image at some instant) instead of
         /// refusing it; the refusal is logged as a warning and the report's
         /// vision.out_of_view names what the camera lost
-        #[arg(long)]
+        #[arg(long, requires = "live")]
         allow_unseen: bool,
         /// Live: publish no pose from START for LEN simulated seconds (the
         /// localization source falls silent), e.g. 20+3; repeatable
-        #[arg(long, value_name = "START+LEN", value_parser = parse_outage)]
+        #[arg(long, requires = "live", value_name = "START+LEN", value_parser = parse_outage)]
         pose_outage: Vec<(f64, f64)>,
         /// Live: serve the recorded channels to Foxglove over its WebSocket protocol
         /// at ADDR (default 127.0.0.1:8765)
@@ -229,16 +251,17 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
+            use socioform_core::run_limits as lim;
             let checks = [
-                ("--time-scale", time_scale, 0.01, 1000.0),
-                ("--pose-noise-m", pose_noise_m, 0.0, 10.0),
-                ("--pose-noise-deg", pose_noise_deg, 0.0, 180.0),
-                ("--wait-for-lab", wait_for_lab, 0.0, 3600.0),
-                ("--cmd-timeout", cmd_timeout, 0.01, 60.0),
+                (lim::TIME_SCALE, time_scale),
+                (lim::POSE_NOISE_M, pose_noise_m),
+                (lim::POSE_NOISE_DEG, pose_noise_deg),
+                (lim::WAIT_FOR_LAB, wait_for_lab),
+                (lim::CMD_TIMEOUT, cmd_timeout),
             ];
-            for (flag, v, lo, hi) in checks {
-                if !(v.is_finite() && v >= lo && v <= hi) {
-                    eprintln!("error: {flag} {v}: expected a number in [{lo}, {hi}]");
+            for (limit, v) in checks {
+                if let Err(e) = limit.check(v) {
+                    eprintln!("error: {} {e}", limit.flag);
                     return ExitCode::from(2);
                 }
             }

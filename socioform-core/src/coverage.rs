@@ -39,11 +39,6 @@ pub const SUGGEST_MARGIN_M: f64 = 0.5;
 /// The widest image suggested: 3 pixels across to 1 down.
 const MAX_ASPECT: f64 = 3.0;
 
-/// How long sim-world's live run waits by default for every agent to report ready
-/// (a reference and a pose of its own) before it starts the clock anyway (wall
-/// seconds; its `--wait-for-lab`).
-pub const WAIT_FOR_LAB_S: f64 = 60.0;
-
 /// Robots and round obstacles the camera cannot localize where the run needs
 /// them; all empty when it can. Ids in the scenario's order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -105,7 +100,8 @@ impl VisionGaps {
         let wait = match wait_s {
             Some(s) => format!("{s} s (--wait-for-lab)"),
             None => format!(
-                "{WAIT_FOR_LAB_S} s (--wait-for-lab's default; --wait-for-lab S shortens it)"
+                "{} s (--wait-for-lab's default; --wait-for-lab S shortens it)",
+                crate::run_limits::WAIT_FOR_LAB_S
             ),
         };
         Some(format!(

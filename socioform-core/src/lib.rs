@@ -33,6 +33,7 @@ pub mod error;
 pub mod geometry;
 pub mod params;
 pub mod rng;
+pub mod run_limits;
 pub mod safety;
 pub mod scenario;
 pub mod social_force;

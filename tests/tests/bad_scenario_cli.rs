@@ -236,3 +236,70 @@ fn allow_unseen_runs_a_vision_run_the_camera_cannot_follow() {
     assert_eq!(lost[0]["id"], 3, "{lost}");
     assert_eq!(lost.as_array().map(Vec::len), Some(1), "{lost}");
 }
+
+/// Runs `sim-world run` on the base scenario with `extra` flags; returns the exit
+/// code, standard error and whether anything was written.
+fn run_flags(tag: &str, extra: &[&str]) -> (Option<i32>, String, bool) {
+    let dir = scratch(tag);
+    let file = dir.join("base.toml");
+    std::fs::write(&file, BASE).expect("write the scenario");
+    let out_dir = dir.join("out");
+    let out = Command::new(sim_world())
+        .args(["run", "--no-plot", "--scenario"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out_dir)
+        .args(extra)
+        .env_remove("RUST_LOG")
+        .output()
+        .expect("run sim-world");
+    let written = out_dir.exists();
+    let _ = std::fs::remove_dir_all(&dir);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        !stderr.contains("panicked"),
+        "sim-world panicked:\n{stderr}"
+    );
+    (out.status.code(), stderr, written)
+}
+
+/// A flag of the live run given without --live is refused, not ignored: the
+/// in-process run would otherwise go ahead exact, with no time scale, noise or
+/// vision, while the user believes it had them.
+#[test]
+fn a_live_flag_without_live_is_refused() {
+    for flag in [
+        &["--time-scale", "4"][..],
+        &["--localization", "vision"],
+        &["--pose-noise-m", "0.5"],
+        &["--pose-noise-deg", "2"],
+        &["--wait-for-lab", "5"],
+        &["--cmd-timeout", "1"],
+        &["--seed", "3"],
+        &["--allow-unseen"],
+        &["--pose-outage", "20+3"],
+    ] {
+        let (code, stderr, written) = run_flags("live-only", flag);
+        assert_eq!(code, Some(2), "{flag:?}: {stderr}");
+        assert!(
+            stderr.contains("--live"),
+            "{flag:?} should ask for --live: {stderr}"
+        );
+        assert!(!written, "{flag:?}: outputs were written");
+    }
+    let (code, stderr, written) = run_flags("in-process", &[]);
+    assert_eq!(code, Some(0), "the same run without the flag: {stderr}");
+    assert!(written);
+}
+
+/// A negative number reaches the range check (it is not read as a flag).
+#[test]
+fn a_negative_time_scale_is_refused_with_its_range() {
+    let (code, stderr, written) = run_flags("negative", &["--live", "--time-scale", "-1"]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("error: --time-scale -1: expected a number in [0.01, 1000]"),
+        "{stderr}"
+    );
+    assert!(!written);
+}

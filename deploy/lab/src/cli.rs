@@ -73,7 +73,7 @@ pub struct UpArgs {
     pub out: PathBuf,
 
     /// Simulated seconds per wall-clock second (2 runs twice as fast as real time)
-    #[arg(long, value_name = "K", default_value_t = 1.0, value_parser = positive)]
+    #[arg(long, value_name = "K", default_value_t = 1.0, value_parser = time_scale)]
     pub time_scale: f64,
 
     /// Where the robots' poses come from: vlm-server's ArUco detection in the
@@ -98,7 +98,7 @@ pub struct UpArgs {
 
     /// Standard deviation of the noise sim-world adds to the published poses, in metres
     /// [default: sim-world's]
-    #[arg(long, value_name = "S", value_parser = non_negative)]
+    #[arg(long, value_name = "S", value_parser = pose_noise_m)]
     pub pose_noise_m: Option<f64>,
 
     /// Serve the lab to Foxglove over its WebSocket protocol at ADDR (sim-world's
@@ -159,33 +159,21 @@ fn number(s: &str) -> Result<f64, String> {
     }
 }
 
-fn positive(s: &str) -> Result<f64, String> {
-    let x = number(s)?;
-    if x > 0.0 {
-        Ok(x)
-    } else {
-        Err(format!("{x} is not positive"))
-    }
+/// Values sim-world takes, in the ranges it takes them (`socioform_core::run_limits`).
+fn ranged(s: &str, limit: socioform_core::run_limits::Limit) -> Result<f64, String> {
+    limit.check(number(s)?)
 }
 
-fn non_negative(s: &str) -> Result<f64, String> {
-    let x = number(s)?;
-    if x >= 0.0 {
-        // -0 is 0: passed on as `-0`, it would read as a flag.
-        Ok(x + 0.0)
-    } else {
-        Err(format!("{x} is negative"))
-    }
+fn time_scale(s: &str) -> Result<f64, String> {
+    ranged(s, socioform_core::run_limits::TIME_SCALE)
 }
 
-/// sim-world takes 0 to 3600 s.
+fn pose_noise_m(s: &str) -> Result<f64, String> {
+    ranged(s, socioform_core::run_limits::POSE_NOISE_M)
+}
+
 fn wait_seconds(s: &str) -> Result<f64, String> {
-    let x = non_negative(s)?;
-    if x <= 3600.0 {
-        Ok(x)
-    } else {
-        Err(format!("{x} s is more than an hour (3600 s)"))
-    }
+    ranged(s, socioform_core::run_limits::WAIT_FOR_LAB)
 }
 
 /// A Zenoh key prefix: non-empty chunks of plain characters separated by `/`.
@@ -250,7 +238,7 @@ mod tests {
             .to_string();
         let default = format!(
             "[default: sim-world's, {}]",
-            socioform_core::coverage::WAIT_FOR_LAB_S
+            socioform_core::run_limits::WAIT_FOR_LAB_S
         );
         assert!(help.contains(&default), "{help:?} lacks {default:?}");
     }
@@ -265,6 +253,38 @@ mod tests {
             };
             let x = up.wait_for_lab.or(up.pose_noise_m).expect("given");
             assert!(x == 0.0 && x.is_sign_positive(), "{flag}: {x}");
+        }
+    }
+
+    /// lab takes the ends of sim-world's ranges and refuses what sim-world would,
+    /// naming the range.
+    #[test]
+    fn sim_worlds_ranges_are_lab_s() {
+        use socioform_core::run_limits::{POSE_NOISE_M, TIME_SCALE, WAIT_FOR_LAB};
+        for (limit, flag) in [
+            (TIME_SCALE, "--time-scale"),
+            (POSE_NOISE_M, "--pose-noise-m"),
+            (WAIT_FOR_LAB, "--wait-for-lab"),
+        ] {
+            assert_eq!(limit.flag, flag);
+            for end in [limit.lo, limit.hi] {
+                let arg = format!("{flag}={end}");
+                let parsed =
+                    Cli::try_parse_from(["lab", "up", "--scenario", "s", "--out", "o", &arg]);
+                assert!(parsed.is_ok(), "{arg} refused");
+            }
+            let arg = format!("{flag}={}", limit.hi * 2.0);
+            let e = Cli::try_parse_from(["lab", "up", "--scenario", "s", "--out", "o", &arg])
+                .err()
+                .unwrap_or_else(|| panic!("{arg} accepted"))
+                .to_string();
+            assert!(
+                e.contains(&format!(
+                    "expected a number in [{}, {}]",
+                    limit.lo, limit.hi
+                )),
+                "{e}"
+            );
         }
     }
 
@@ -284,6 +304,9 @@ mod tests {
             &["--wait-for-lab=-1"],
             &["--wait-for-lab", "3601"],
             &["--wait-for-lab", "inf"],
+            &["--time-scale", "5000"],
+            &["--time-scale", "0.005"],
+            &["--pose-noise-m", "11"],
         ] {
             let mut args = vec!["lab", "up", "--scenario", "s.toml", "--out", "o"];
             args.extend_from_slice(bad);
