@@ -8,6 +8,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use sim_world::{bench, live, run};
 use socioform_core::scenario::Scenario;
+use socioform_net::cli::print_out;
 
 #[derive(Parser)]
 #[command(
@@ -296,8 +297,11 @@ fn main() -> ExitCode {
                 tee: None,
             };
             run_live(s, opts, foxglove, zenoh).map(|report| {
-                print!("{}", run::summary(&report));
-                println!("  outputs: {}", out.display());
+                print_out(&format!(
+                    "{}  outputs: {}\n",
+                    run::summary(&report),
+                    out.display()
+                ));
             })
         }
         Command::Run {
@@ -329,8 +333,11 @@ fn main() -> ExitCode {
                 source: Some(source),
             };
             run::run(s, &opts).map(|report| {
-                print!("{}", run::summary(&report));
-                println!("  outputs: {}", out.display());
+                print_out(&format!(
+                    "{}  outputs: {}\n",
+                    run::summary(&report),
+                    out.display()
+                ));
             })
         }
         Command::Score {
@@ -338,8 +345,11 @@ fn main() -> ExitCode {
             out,
             no_plot,
         } => sim_world::score::score(&recording, &out, !no_plot).map(|report| {
-            print!("{}", run::summary(&report));
-            println!("  outputs: {}", out.display());
+            print_out(&format!(
+                "{}  outputs: {}\n",
+                run::summary(&report),
+                out.display()
+            ));
         }),
         Command::Replay {
             recording,
@@ -359,6 +369,12 @@ fn main() -> ExitCode {
                 .then(|| std::time::Duration::from_secs_f64(wait_for_subscriber));
             (|| {
                 let rec = socioform_record::read(&recording)?;
+                if let Some(cut) = &rec.cut {
+                    tracing::warn!(
+                        "the recording is cut short ({cut}); replaying the {} messages it holds",
+                        rec.messages.len()
+                    );
+                }
                 let stats = runtime()?.block_on(async {
                     let stop = socioform_net::shutdown::listen();
                     socioform_net::cli::with_session(
@@ -370,7 +386,7 @@ fn main() -> ExitCode {
                     )
                     .await
                 })?;
-                println!("{}", serde_json::to_string(&stats)?);
+                print_out(&format!("{}\n", serde_json::to_string(&stats)?));
                 Ok(())
             })()
         }
@@ -395,7 +411,7 @@ fn main() -> ExitCode {
                 &cfg,
             ))?;
             for l in lines {
-                println!("{}", serde_json::to_string(&l)?);
+                print_out(&format!("{}\n", serde_json::to_string(&l)?));
             }
             Ok(())
         })(),
@@ -411,7 +427,7 @@ fn main() -> ExitCode {
             for n in agents {
                 let line = bench::bench_hall(n, steps, runs, seed)
                     .with_context(|| format!("bench {n} agents"))?;
-                println!("{}", serde_json::to_string(&line)?);
+                print_out(&format!("{}\n", serde_json::to_string(&line)?));
             }
             Ok(())
         })(),

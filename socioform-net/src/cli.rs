@@ -7,13 +7,42 @@ use socioform_core::scenario::Scenario;
 
 /// Logs with `tracing` to standard error, filtered by `RUST_LOG` (default `info`).
 pub fn init_logging() {
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(colour(tty, |k| std::env::var_os(k)))
         .init();
+}
+
+/// Whether log lines carry colour escapes: never with `NO_COLOR` set (not empty),
+/// always with `CLICOLOR_FORCE` set (not empty, not `0`: how `lab up` asks for them
+/// in its children's piped output when it shows that output on a terminal), else
+/// only on a terminal (not in a file or a pipe).
+fn colour(tty: bool, var: impl Fn(&str) -> Option<std::ffi::OsString>) -> bool {
+    let set = |k: &str| var(k).is_some_and(|v| !v.is_empty());
+    if set("NO_COLOR") {
+        false
+    } else if set("CLICOLOR_FORCE") && var("CLICOLOR_FORCE").is_some_and(|v| v != "0") {
+        true
+    } else {
+        tty
+    }
+}
+
+/// Writes `text` to standard output. A reader that has gone (`| head -1`) is not
+/// an error, the rest is not wanted; any other failure is said on standard error.
+pub fn print_out(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("error: cannot write to standard output: {e}");
+        }
+    }
 }
 
 /// Reads and checks a scenario file. A file that cannot be read or is not a valid
@@ -82,5 +111,37 @@ pub fn exit(result: anyhow::Result<()>) -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::colour;
+    use std::ffi::OsString;
+
+    #[test]
+    fn colour_follows_the_terminal_unless_told() {
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |k: &str| {
+                pairs
+                    .iter()
+                    .find(|(n, _)| *n == k)
+                    .map(|(_, v)| OsString::from(v))
+            }
+        };
+        assert!(colour(true, env(&[])));
+        assert!(!colour(false, env(&[])));
+        assert!(!colour(true, env(&[("NO_COLOR", "1")])));
+        assert!(
+            colour(true, env(&[("NO_COLOR", "")])),
+            "an empty NO_COLOR is unset"
+        );
+        assert!(colour(false, env(&[("CLICOLOR_FORCE", "1")])));
+        assert!(!colour(false, env(&[("CLICOLOR_FORCE", "0")])));
+        assert!(!colour(false, env(&[("CLICOLOR_FORCE", "")])));
+        assert!(!colour(
+            true,
+            env(&[("NO_COLOR", "1"), ("CLICOLOR_FORCE", "1")])
+        ));
     }
 }

@@ -43,10 +43,13 @@ pub fn stamp_ns(stamp: f64) -> u64 {
 /// Why a recording could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
+    // The causes are in the messages, not sources: `{:#}` would say them twice.
     #[error("{0}: {1}")]
-    Io(String, #[source] std::io::Error),
+    Io(String, std::io::Error),
     #[error("{0}: {1}")]
-    Mcap(String, #[source] mcap::McapError),
+    Mcap(String, mcap::McapError),
+    #[error("{0}: not an MCAP recording (it does not begin with MCAP's magic bytes)")]
+    NotMcap(String),
     #[error("the recording is already finished")]
     Finished,
     #[error("a {width}×{height} mono8 image needs {} bytes, got {len}", u64::from(*width) * u64::from(*height))]

@@ -57,12 +57,22 @@ impl Recording {
 /// Reads the recording at `path`.
 pub fn read(path: &Path) -> Result<Recording, RecordError> {
     let bytes = std::fs::read(path).map_err(|e| RecordError::Io(path.display().to_string(), e))?;
-    read_bytes(&bytes).map_err(|e| RecordError::Mcap(path.display().to_string(), e))
+    read_bytes(&bytes).map_err(|e| match e {
+        mcap::McapError::BadMagic => RecordError::NotMcap(path.display().to_string()),
+        e => RecordError::Mcap(path.display().to_string(), e),
+    })
 }
 
 /// Reads a recording from its bytes.
+///
+/// Bytes that do not begin as an MCAP file does (its magic, or as much of it as
+/// there are bytes) are refused with `McapError::BadMagic`.
 pub fn read_bytes(bytes: &[u8]) -> Result<Recording, mcap::McapError> {
     use mcap::read::Options;
+    let head = bytes.len().min(mcap::MAGIC.len());
+    if bytes[..head] != mcap::MAGIC[..head] {
+        return Err(mcap::McapError::BadMagic);
+    }
     let opts = enumset::EnumSet::only(Options::IgnoreEndMagic);
     let mut rec = Recording {
         complete: mcap::read::footer(bytes).is_ok(),
@@ -100,4 +110,42 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Recording, mcap::McapError> {
         }
     }
     Ok(rec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_that_is_no_mcap_is_refused_as_such() {
+        assert!(matches!(
+            read_bytes(br#"{"schema": 1}"#),
+            Err(mcap::McapError::BadMagic)
+        ));
+        let dir = std::env::temp_dir().join(format!("socioform-reader-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("report.json");
+        std::fs::write(&path, "{\"min_robot_distance\": 0.43}\n").expect("write");
+        let e = read(&path).expect_err("refused").to_string();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(
+            e,
+            format!(
+                "{}: not an MCAP recording (it does not begin with MCAP's magic bytes)",
+                path.display()
+            )
+        );
+    }
+
+    #[test]
+    fn a_missing_file_is_named_with_its_cause_once() {
+        let e = read(Path::new("/nonexistent/recording.mcap")).expect_err("refused");
+        assert_eq!(
+            e.to_string(),
+            "/nonexistent/recording.mcap: No such file or directory (os error 2)"
+        );
+        // The cause is in the message; as a source too, a chain of causes (`{:#}`)
+        // would say it twice.
+        assert!(std::error::Error::source(&e).is_none());
+    }
 }

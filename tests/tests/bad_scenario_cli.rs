@@ -303,3 +303,45 @@ fn a_negative_time_scale_is_refused_with_its_range() {
     );
     assert!(!written);
 }
+
+/// A reader that goes away early (`sim-world run … | head -1`) is not a crash:
+/// the run ends as it would, its outputs written; and log lines written to a pipe
+/// carry no colour escapes.
+#[test]
+fn a_closed_standard_output_is_not_a_crash_and_piped_logs_have_no_escapes() {
+    let dir = scratch("closed-stdout");
+    let file = dir.join("base.toml");
+    std::fs::write(&file, BASE).expect("write the scenario");
+    let out_dir = dir.join("out");
+    let mut child = Command::new(sim_world())
+        .args(["run", "--no-plot", "--scenario"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out_dir)
+        .env_remove("RUST_LOG")
+        .env_remove("NO_COLOR")
+        .env_remove("CLICOLOR_FORCE")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start sim-world");
+    drop(child.stdout.take()); // the reader is gone before anything is printed
+    let out = child.wait_with_output().expect("wait for sim-world");
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    let report = out_dir.join("report.json").exists();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(
+        !stderr.contains("panicked"),
+        "sim-world panicked:\n{stderr}"
+    );
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(report, "the run's outputs are written");
+    assert!(
+        stderr.contains("recording written to"),
+        "the run logs as usual: {stderr}"
+    );
+    assert!(
+        !stderr.contains('\x1b'),
+        "escape codes in piped logs: {stderr:?}"
+    );
+}

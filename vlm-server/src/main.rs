@@ -137,7 +137,7 @@ fn bench(
             ..spec
         };
         let line = socioform_vision::bench::bench_with(s, frames, seed, search)?;
-        println!("{}", serde_json::to_string(&line)?);
+        socioform_net::cli::print_out(&format!("{}\n", serde_json::to_string(&line)?));
     }
     Ok(())
 }
@@ -201,7 +201,7 @@ fn serve(a: RunArgs) -> Result<(), ExitCode> {
             })
             .await
         })?;
-        println!("{}", serde_json::to_string(&summary)?);
+        socioform_net::cli::print_out(&format!("{}\n", serde_json::to_string(&summary)?));
         Ok(())
     })();
     match socioform_net::cli::exit(result) {

@@ -133,11 +133,14 @@ pub fn up(args: UpArgs) -> ExitCode {
 
     let colour = std::io::stdout().is_terminal();
     let mut specs = plan::processes(&args, &bins, &ids, per_agent, &ports);
-    if !colour {
-        // Their output ends up in a pipe or a file: no escape codes (tracing honours NO_COLOR).
-        for s in &mut specs {
-            s.env.push(("NO_COLOR".into(), "1".into()));
-        }
+    // Their output comes to lab through pipes: escape codes only when lab shows it on
+    // a terminal (it strips them from lab.log).
+    for s in &mut specs {
+        s.env.push(if colour {
+            ("CLICOLOR_FORCE".into(), "1".into())
+        } else {
+            ("NO_COLOR".into(), "1".into())
+        });
     }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
