@@ -400,9 +400,12 @@ fn log_mode(logged: &mut HashMap<u32, (String, Vec<u32>)>, d: &Decision) {
     }
     let now = (d.state.mode.clone(), d.state.neighbours_heard.clone());
     let before = logged.insert(d.state.id, now.clone());
+    // The first mode is no change for the worse: a robot starts degraded until it
+    // has heard its neighbours' states.
+    let first = before.is_none();
     let (mode, heard) = before.unwrap_or_else(|| ("none".into(), Vec::new()));
     match now.0.as_str() {
-        "blind" | "holding" | "degraded" => tracing::warn!(
+        "blind" | "holding" | "degraded" if !first => tracing::warn!(
             robot = d.state.id,
             heard = ?now.1,
             "mode {mode} -> {} (neighbours heard before {heard:?})",
@@ -592,17 +595,15 @@ impl Core {
                 }
                 Event::Obstacle(m) => {
                     // The newest pose of an obstacle wins, as for robots: an
-                    // older one (a late or forged message) never moves it back.
+                    // older one never moves it back. It is let go without a drop,
+                    // as an older robot pose is: it is no bad input but a late one
+                    // (the per-obstacle copy of an instant comes after the next
+                    // instant's batch, which is express).
                     if self
                         .obstacle_stamps
                         .get(&m.id)
                         .is_some_and(|&old| m.stamp < old && !future(old))
                     {
-                        self.drops.drop_one(
-                            "obstacle-pose",
-                            "old",
-                            "older than the obstacle's pose in use",
-                        );
                         continue;
                     }
                     self.obstacle_stamps.insert(m.id, m.stamp);
@@ -1383,6 +1384,47 @@ mod tests {
         assert_ne!(again.decisions[0].state.mode, "blind");
         // A robot that is not blind answers an instant once.
         assert!(instant(&mut core).decisions.is_empty());
+    }
+
+    /// An obstacle's pose older than the one in use (the localizer's per-obstacle
+    /// copy of an instant, heard after the next instant's batch) does not move it
+    /// back, and is no drop: a clean run counts none.
+    #[test]
+    fn an_older_obstacle_pose_is_let_go_without_a_drop() {
+        let clock = socioform_net::FollowedClock::default();
+        assert!(clock.tick(5.0, 1.0, false));
+        let opts = Options {
+            ids: vec![1],
+            rate_hz: 10.0,
+            timeouts: Timeouts::default(),
+        };
+        let drops = socioform_net::Drops::default();
+        let mut core = Core::new(
+            Params::paper(),
+            &opts,
+            clock,
+            drops.clone(),
+            HashMap::from([(1, robot())]),
+            World::default(),
+        );
+        let obstacle = |stamp: f64, x: f64| ObstaclePose {
+            schema: SCHEMA,
+            stamp,
+            id: 7,
+            x,
+            y: 0.0,
+            radius: 0.15,
+        };
+        core.take_batch(Vec::new(), vec![obstacle(2.0, 1.0)]);
+        core.take(vec![Event::Obstacle(obstacle(1.9, 4.0))]);
+        let at = |core: &Core| match core.world.obstacles.get(&7) {
+            Some(Obstacle::Circle { center, .. }) => center.x,
+            other => panic!("obstacle 7: {other:?}"),
+        };
+        assert_eq!(at(&core), 1.0, "the older pose does not move it back");
+        assert_eq!(drops.total(), 0, "{:?}", drops.snapshot());
+        core.take(vec![Event::Obstacle(obstacle(2.1, 2.0))]);
+        assert_eq!(at(&core), 2.0, "a newer pose moves it");
     }
 
     fn state(id: u32, stamp: f64) -> RobotState {
