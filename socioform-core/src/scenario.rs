@@ -414,6 +414,58 @@ fn parse_err(origin: &str, message: impl Into<String>) -> ConfigError {
     }
 }
 
+/// No two robots' bodies, and no robot's body and an obstacle, overlap where the
+/// robots start: such a run would count a collision at t = 0, before any robot
+/// moved (touching is allowed).
+fn check_starts_apart(
+    f: &ScenarioFile,
+    params: &Params,
+    obstacles: &[ObstacleSpec],
+) -> Result<(), ConfigError> {
+    const TOUCH: f64 = 1e-9;
+    let r = params.body_radius;
+    let start = |k: usize| Vec2::new(f.robots[k].start[0], f.robots[k].start[1]);
+    for k in 0..f.robots.len() {
+        for j in 0..k {
+            let d = (start(k) - start(j)).norm();
+            if d < 2.0 * r - TOUCH {
+                return Err(ConfigError::Invalid {
+                    key: format!("robots[{k}].start"),
+                    message: format!(
+                        "robot {} starts {d:.3} m from robot {} (centres), closer than two \
+                         bodies ({:.2} m): they would collide at t = 0",
+                        f.robots[k].id,
+                        f.robots[j].id,
+                        2.0 * r
+                    ),
+                });
+            }
+        }
+        for o in obstacles {
+            let (gap, what) = match o.shape {
+                Obstacle::Circle { center, radius } => {
+                    ((start(k) - center).norm() - radius, "obstacle")
+                }
+                Obstacle::Wall { a, b } => (
+                    (start(k) - crate::geometry::closest_point_on_segment(start(k), a, b)).norm(),
+                    "wall",
+                ),
+            };
+            if gap < r - TOUCH {
+                return Err(ConfigError::Invalid {
+                    key: format!("robots[{k}].start"),
+                    message: format!(
+                        "robot {} starts {gap:.3} m from {what} {}'s surface, closer than its \
+                         body's radius ({r:.2} m): it would collide at t = 0",
+                        f.robots[k].id, o.id
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 fn check_finite(key: String, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() {
         Ok(())
@@ -640,6 +692,8 @@ impl Scenario {
                 marker: None,
             });
         }
+
+        check_starts_apart(&f, &params, &obstacles)?;
 
         let mut group_of: Vec<Option<usize>> = vec![None; f.robots.len()];
         let mut offsets: Vec<Vec2> = vec![Vec2::zeros(); f.robots.len()];

@@ -336,3 +336,41 @@ fn a_distortion_is_judged_over_the_image_it_covers() {
     ));
     assert_says(&msg, &["camera.k1"]);
 }
+
+#[test]
+fn two_robots_starting_body_to_body_are_refused() {
+    let msg = refused(&with("start = [0.0, 1.22]", "start = [0.5, 1.19]"));
+    assert_says(
+        &msg,
+        &[
+            "bad.toml",
+            "robots[1].start",
+            "robot 2 starts 0.230 m from robot 1 (centres), closer than two bodies (0.40 m)",
+            "collide at t = 0",
+        ],
+    );
+    // Touching is allowed: 0.40 m apart, centre to centre.
+    Scenario::from_toml_str(&with("start = [0.0, 1.22]", "start = [0.33, 1.19]"), ORIGIN)
+        .expect("bodies touching at the start");
+}
+
+#[test]
+fn a_robot_starting_in_an_obstacle_or_against_a_wall_is_refused() {
+    let msg = refused(&with("start = [7.18, 0.44]", "start = [2.1, 0.6]"));
+    assert_says(
+        &msg,
+        &[
+            "robots[3].start",
+            "robot 4 starts -0.050 m from obstacle 1's surface, closer than its body's radius (0.20 m)",
+        ],
+    );
+    let msg = refused(&with("start = [7.18, 0.44]", "start = [7.18, -0.9]"));
+    assert_says(
+        &msg,
+        &[
+            "robots[3].start",
+            "robot 4 starts 0.100 m from wall",
+            "(0.20 m)",
+        ],
+    );
+}
