@@ -610,14 +610,25 @@ pub fn check(args: CheckArgs) -> ExitCode {
         }
     };
     let v = judge(&args, &report, &tracks, baseline.as_ref(), fault.as_ref());
-    println!("{}", v.figures);
+    let mut text = format!("{}\n", v.figures);
     if v.failures.is_empty() {
-        println!("PASS");
-        ExitCode::SUCCESS
+        text.push_str("PASS\n");
     } else {
         for f in &v.failures {
-            println!("FAIL: {f}");
+            text.push_str(&format!("FAIL: {f}\n"));
         }
+    }
+    // A reader gone early (`| head -1`) is not a crash, and the verdict stands.
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("error: cannot write to standard output: {e}");
+        }
+    }
+    if v.failures.is_empty() {
+        ExitCode::SUCCESS
+    } else {
         ExitCode::FAILURE
     }
 }
