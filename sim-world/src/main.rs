@@ -202,6 +202,15 @@ fn run_live(
     })
 }
 
+/// A run's summary and where its outputs are, on standard output.
+fn print_summary(report: &sim_world::metrics::Report, out: &std::path::Path) {
+    print_out(&format!(
+        "{}  outputs: {}\n",
+        run::summary(report),
+        out.display()
+    ));
+}
+
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -297,11 +306,7 @@ fn main() -> ExitCode {
                 tee: None,
             };
             run_live(s, opts, foxglove, zenoh).map(|report| {
-                print_out(&format!(
-                    "{}  outputs: {}\n",
-                    run::summary(&report),
-                    out.display()
-                ));
+                print_summary(&report, &out);
             })
         }
         Command::Run {
@@ -333,11 +338,7 @@ fn main() -> ExitCode {
                 source: Some(source),
             };
             run::run(s, &opts).map(|report| {
-                print_out(&format!(
-                    "{}  outputs: {}\n",
-                    run::summary(&report),
-                    out.display()
-                ));
+                print_summary(&report, &out);
             })
         }
         Command::Score {
@@ -345,11 +346,7 @@ fn main() -> ExitCode {
             out,
             no_plot,
         } => sim_world::score::score(&recording, &out, !no_plot).map(|report| {
-            print_out(&format!(
-                "{}  outputs: {}\n",
-                run::summary(&report),
-                out.display()
-            ));
+            print_summary(&report, &out);
         }),
         Command::Replay {
             recording,
@@ -361,8 +358,13 @@ fn main() -> ExitCode {
                 eprintln!("error: --speed {speed}: expected a number in (0, 10000]");
                 return ExitCode::from(2);
             }
-            if !(wait_for_subscriber.is_finite() && (0.0..=3600.0).contains(&wait_for_subscriber)) {
-                eprintln!("error: --wait-for-subscriber {wait_for_subscriber}: expected a number in [0, 3600]");
+            let wait_limit = socioform_core::run_limits::Limit {
+                flag: "--wait-for-subscriber",
+                lo: 0.0,
+                hi: 3600.0,
+            };
+            if let Err(e) = wait_limit.check(wait_for_subscriber) {
+                eprintln!("error: {} {e}", wait_limit.flag);
                 return ExitCode::from(2);
             }
             let wait = (wait_for_subscriber > 0.0)

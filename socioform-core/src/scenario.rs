@@ -442,15 +442,16 @@ fn check_starts_apart(
             }
         }
         for o in obstacles {
-            let (gap, what) = match o.shape {
-                Obstacle::Circle { center, radius } => {
-                    ((start(k) - center).norm() - radius, "obstacle")
-                }
-                Obstacle::Wall { a, b } => (
-                    (start(k) - crate::geometry::closest_point_on_segment(start(k), a, b)).norm(),
-                    "wall",
-                ),
+            // At a circle's centre or on a wall's line the distance has no normal:
+            // it is then −radius, or 0.
+            let (what, at_core) = match o.shape {
+                Obstacle::Circle { radius, .. } => ("obstacle", -radius),
+                Obstacle::Wall { .. } => ("wall", 0.0),
             };
+            let gap = o
+                .shape
+                .distance_and_normal(start(k))
+                .map_or(at_core, |(d, _)| d);
             if gap < r - TOUCH {
                 return Err(ConfigError::Invalid {
                     key: format!("robots[{k}].start"),

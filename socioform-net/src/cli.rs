@@ -23,10 +23,9 @@ pub fn init_logging() {
 /// in its children's piped output when it shows that output on a terminal), else
 /// only on a terminal (not in a file or a pipe).
 fn colour(tty: bool, var: impl Fn(&str) -> Option<std::ffi::OsString>) -> bool {
-    let set = |k: &str| var(k).is_some_and(|v| !v.is_empty());
-    if set("NO_COLOR") {
+    if var("NO_COLOR").is_some_and(|v| !v.is_empty()) {
         false
-    } else if set("CLICOLOR_FORCE") && var("CLICOLOR_FORCE").is_some_and(|v| v != "0") {
+    } else if var("CLICOLOR_FORCE").is_some_and(|v| !v.is_empty() && v != "0") {
         true
     } else {
         tty
