@@ -4,10 +4,16 @@
 use std::collections::BTreeSet;
 
 use serde::{Deserialize, Serialize};
+use socioform_core::geometry::wrap_angle;
 use socioform_core::social_force::Obstacle;
 use socioform_core::{Params, Vec2};
 
 use crate::world::World;
+
+/// A robot's turning reverses when its turn rate changes sign between two
+/// observed steps by more than this (rad/s): a fifth of the 0.7 rad/s between a
+/// full turn to the left and one to the right of the `paper` walk, per step.
+pub const TURN_REVERSAL_RATE: f64 = 0.2;
 
 /// Brute-force pair checks run at sample instants up to this many robots, on top of
 /// the grid's per-step checks (which see pairs within the interaction radius only).
@@ -55,6 +61,11 @@ pub struct RobotReport {
     pub start: [f64; 2],
     pub goal: [f64; 2],
     pub end: [f64; 2],
+    /// Times the robot's turning reversed (turn rate changing sign between two
+    /// steps by more than [`TURN_REVERSAL_RATE`]): how steadily it walked. A robot
+    /// whose commands chatter left and right at the control rate counts one per step.
+    #[serde(default)]
+    pub turn_reversals: u32,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -86,6 +97,9 @@ pub struct Report {
     pub min_robot_distance: Option<MinDistance>,
     pub min_obstacle_clearance: Option<MinClearance>,
     pub body_overlaps: Overlaps,
+    /// Every robot's `turn_reversals`, summed.
+    #[serde(default)]
+    pub turn_reversals: u32,
     pub reached: usize,
     pub reached_fraction: f64,
     pub robots: Vec<RobotReport>,
@@ -115,6 +129,10 @@ pub struct Recorder {
     series: Vec<Vec<[f64; 2]>>,
     max_rms: Vec<f64>,
     next_series_t: f64,
+    last_t: f64,
+    last_theta: Vec<f64>,
+    last_rate: Vec<Option<f64>>,
+    turn_reversals: Vec<u32>,
 }
 
 /// Formation (shape) RMS and tracking RMS of a group from its members' errors.
@@ -158,6 +176,10 @@ impl Recorder {
             series: vec![Vec::new(); s.groups.len()],
             max_rms: vec![0.0; s.groups.len()],
             next_series_t: 0.0,
+            last_t: world.t,
+            last_theta: world.robots.iter().map(|r| r.pose.theta).collect(),
+            last_rate: vec![None; n],
+            turn_reversals: vec![0; n],
         };
         r.observe(world, true);
         r
@@ -259,6 +281,20 @@ impl Recorder {
         self.overlapping_obstacles = now_obstacles;
         self.overlaps.total = self.overlaps.robot_robot + self.overlaps.robot_obstacle;
 
+        let dt = t - self.last_t;
+        if dt > 1e-9 {
+            for (i, r) in world.robots.iter().enumerate() {
+                let rate = wrap_angle(r.pose.theta - self.last_theta[i]) / dt;
+                if self.last_rate[i].is_some_and(|prev| {
+                    prev * rate < 0.0 && (rate - prev).abs() > TURN_REVERSAL_RATE
+                }) {
+                    self.turn_reversals[i] += 1;
+                }
+                self.last_rate[i] = Some(rate);
+                self.last_theta[i] = r.pose.theta;
+            }
+            self.last_t = t;
+        }
         for (i, p) in pos.iter().enumerate() {
             self.path_length[i] += (p - self.last_pos[i]).norm();
             self.last_pos[i] = *p;
@@ -327,6 +363,7 @@ impl Recorder {
                     start: [round6(self.starts[i].x), round6(self.starts[i].y)],
                     goal: [round6(self.goals[i].x), round6(self.goals[i].y)],
                     end: [round6(end.x), round6(end.y)],
+                    turn_reversals: self.turn_reversals[i],
                 }
             })
             .collect();
@@ -373,6 +410,7 @@ impl Recorder {
                 m
             }),
             body_overlaps: self.overlaps.clone(),
+            turn_reversals: self.turn_reversals.iter().sum(),
             reached,
             reached_fraction: if robots.is_empty() {
                 1.0

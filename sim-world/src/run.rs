@@ -265,6 +265,18 @@ pub fn summary(r: &Report) -> String {
         "  body overlaps: {} (robot–robot {}, robot–obstacle {})\n",
         r.body_overlaps.total, r.body_overlaps.robot_robot, r.body_overlaps.robot_obstacle
     ));
+    let unsteady = r
+        .robots
+        .iter()
+        .filter(|x| x.turn_reversals > 0)
+        .max_by_key(|x| (x.turn_reversals, std::cmp::Reverse(x.id)));
+    match unsteady {
+        Some(x) => s.push_str(&format!(
+            "  turn reversals: {} (most: R{}, {})\n",
+            r.turn_reversals, x.id, x.turn_reversals
+        )),
+        None => s.push_str("  turn reversals: 0\n"),
+    }
     s.push_str(&format!(
         "  goals reached: {}/{}\n",
         r.reached, r.robots_count

@@ -123,6 +123,10 @@ pub fn summarize(v: &Value) -> Result<Vec<String>, String> {
         Some(n) => head.push_str(&format!("; overlaps {n}")),
         None => head.push_str("; overlaps n/a"),
     }
+    // Reports from before the count was kept have none: nothing is said then.
+    if let Some(n) = v.get("turn_reversals").and_then(Value::as_u64) {
+        head.push_str(&format!("; turn reversals {n}"));
+    }
     match v.get("reached").and_then(Value::as_u64) {
         Some(n) => head.push_str(&format!("; goals {n}/{robots}")),
         None => head.push_str("; goals n/a"),
@@ -261,6 +265,21 @@ mod tests {
             Ok(vec![
                 "paper-fig10: 4 robots, 75.9 s simulated; closest robots 0.436 m (R3–R4); \
                  closest obstacle centre 0.381 m; overlaps 0; goals 4/4; \
+                 formation \"formation\" final RMS 0.000 m"
+                    .to_string()
+            ])
+        );
+    }
+
+    #[test]
+    fn the_turn_reversals_follow_the_overlaps_when_the_report_counts_them() {
+        let mut v = fig10();
+        v["turn_reversals"] = json!(3);
+        assert_eq!(
+            summarize(&v),
+            Ok(vec![
+                "paper-fig10: 4 robots, 75.9 s simulated; closest robots 0.436 m (R3–R4); \
+                 closest obstacle centre 0.381 m; overlaps 0; turn reversals 3; goals 4/4; \
                  formation \"formation\" final RMS 0.000 m"
                     .to_string()
             ])
