@@ -21,6 +21,16 @@
 //!   to the half-plane in front of each nearby obstacle, so no step, however long,
 //!   crosses a wall, and bodies never come within the safety margin.
 //!
+//! - **Turns that chatter.** A robot turns toward what the law commands, so a term
+//!   that jumps or swings steeply with the robot's own heading feeds back: the
+//!   command swings, the robot turns, the command swings back, in full turns left
+//!   and right at the control rate. Eq. 6's field of view is such a jump for a
+//!   source at its edge; its weight goes smoothly from 1 to c across the edge
+//!   instead (`fov_edge_deg`). The sidestep's and the detour's side and their
+//!   right-hand bias follow the approach, never the heading. And both fade out with
+//!   the approach's speed below `detour_fade_speed`: an approach that slow has a
+//!   direction that turns with every step, and a side chosen by it flips.
+//!
 //! - **Formations that meet and jam.** Pushes act only at short range, so two
 //!   formations walking into each other meet body to body and lock in a crowd.
 //!   A robot whose course would bring it within `anticipation_clearance` of another
@@ -130,10 +140,14 @@ fn soft_sign(s: f64) -> f64 {
 }
 
 /// A push perpendicular to `n` (unit, from the source toward the robot) for a
-/// robot whose approach velocity is `approach` and whose heading is `heading`:
-/// magnitude `gain · |force| · head-on-ness`, on the side the approach leans to,
-/// biased to the robot's right.
-fn turned_push(force: Vec2, n: Vec2, approach: Vec2, heading: Vec2, gain: f64, bias: f64) -> Vec2 {
+/// robot whose approach velocity is `approach`: magnitude `gain · |force| ·
+/// head-on-ness`, on the side the approach leans to, biased to the right of the
+/// approach, and faded out with the approach's speed below `fade_speed`.
+///
+/// Nothing here depends on the robot's heading, which the push itself turns: a
+/// side chosen by the heading swings with every turn the push commands, and the
+/// robot answers with full turns left and right at the control rate.
+fn turned_push(force: Vec2, n: Vec2, approach: Vec2, p: &Params, gain: f64) -> Vec2 {
     let speed = approach.norm();
     if gain == 0.0 || speed < 1e-9 {
         return Vec2::zeros();
@@ -144,8 +158,15 @@ fn turned_push(force: Vec2, n: Vec2, approach: Vec2, heading: Vec2, gain: f64, b
         return Vec2::zeros();
     }
     let t = perp_left(n);
-    let side = soft_sign(a.dot(&t) + bias * perp_right(heading).dot(&t));
-    t * (gain * force.norm() * head_on * side)
+    // perp_right(a) · t = −a · n: the bias leans the way a robot coming head on
+    // would step to its right.
+    let side = soft_sign(a.dot(&t) + p.side_bias * perp_right(a).dot(&t));
+    let fade = if p.detour_fade_speed > 0.0 {
+        (speed / p.detour_fade_speed).min(1.0)
+    } else {
+        1.0
+    };
+    t * (gain * force.norm() * head_on * side * fade)
 }
 
 /// Sideways velocity to step aside from a robot at relative position `p` (from me to
@@ -164,10 +185,8 @@ fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
     // step aside never jumps: a jump makes two robots that answer each other chatter
     // at the control rate.
     //
-    // The field of view, faded over ±0.2 in cos around its edge.
-    let edge = (heading.dot(&rel) / dist - p.fov_cos()) / 0.4 + 0.5;
-    let s = edge.clamp(0.0, 1.0);
-    let seen = p.fov_outside_weight + (1.0 - p.fov_outside_weight) * s * s * (3.0 - 2.0 * s);
+    // The field of view, with its smooth edge.
+    let seen = fov_weight(heading, rel, p.fov_band());
     // Faded in over the last half metre of the range.
     let near = ((p.anticipation_range - dist) / 0.5).clamp(0.0, 1.0);
     let tau = closing / w2;
@@ -225,7 +244,7 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
         return stand;
     }
     let radius = p.body_radius;
-    let cos_phi = p.fov_cos();
+    let band = p.fov_band();
     let lookahead = p.step_period;
     // The longest displacement one step can make; a constraint that allows more
     // than this cannot bind.
@@ -243,16 +262,8 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
             continue;
         };
         if d < p.obstacle_safe_distance {
-            let f =
-                obstacle_force(p, o, r) * fov_weight(heading, -n, cos_phi, p.fov_outside_weight);
-            obstacle_push += f + turned_push(
-                f,
-                n,
-                consensus,
-                heading,
-                p.obstacle_detour_gain,
-                p.side_bias,
-            );
+            let f = obstacle_force(p, o, r) * fov_weight(heading, -n, band);
+            obstacle_push += f + turned_push(f, n, consensus, p, p.obstacle_detour_gain);
         }
         let allowed = d - radius - p.safety_margin;
         if allowed < max_disp {
@@ -287,16 +298,9 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
         if dist - inflation < robot_cutoff + p.max_step_forward {
             let eff = rij * ((dist - inflation).max(1e-3) / dist);
             let y = clamp_norm(other.velocity * p.step_period, p.max_step_forward);
-            let f =
-                robot_force(p, eff, y) * fov_weight(heading, -rij, cos_phi, p.fov_outside_weight);
-            robot_push += f + turned_push(
-                f,
-                n,
-                consensus - other.velocity,
-                heading,
-                p.robot_sidestep_gain,
-                p.side_bias,
-            );
+            let f = robot_force(p, eff, y) * fov_weight(heading, -rij, band);
+            robot_push +=
+                f + turned_push(f, n, consensus - other.velocity, p, p.robot_sidestep_gain);
         }
         let intent = if finite(other.intent) {
             other.intent

@@ -46,6 +46,13 @@ pub struct Params {
     pub fov_half_angle_deg: f64,
     /// Weight c of what lies outside the field of view, eq. 6. Helbing & Molnár 1995: 0.5.
     pub fov_outside_weight: f64,
+    /// Half-width of the field of view's edge (degrees): within φ ± this the weight
+    /// of eq. 6 goes smoothly from 1 to c instead of jumping (0 = eq. 6's step, as
+    /// the paper writes it). Chosen here: 15°. With the step, a source at the edge
+    /// flips its force between full and c at every turn of 4° a control period
+    /// makes, and the robot answers with full turns left and right at the control
+    /// rate (the paper run: 59 such reversals, 0 with the edge).
+    pub fov_edge_deg: f64,
 
     /// Detour gain: share of an obstacle's push turned into a sideways push around it
     /// when the robot walks straight at it (the answer to the local minimum of an
@@ -55,9 +62,14 @@ pub struct Params {
     /// when the two walk head-on (the answer to symmetric head-on lock, after the
     /// pedestrians' side preference). Chosen here: 1.0.
     pub robot_sidestep_gain: f64,
-    /// How strongly a robot prefers its right when a detour or a sidestep has no
-    /// side of its own (0 = no preference). Chosen here: 0.3.
+    /// How strongly a robot prefers the right of its approach when a detour or a
+    /// sidestep has no side of its own (0 = no preference). Chosen here: 0.3.
     pub side_bias: f64,
+    /// Approach speed (m/s) below which a detour or a sidestep fades out with it: an
+    /// approach that slow has no direction worth going around by, and the little
+    /// it has turns with every step. Chosen here: 0.05 m/s, half the formation
+    /// pace.
+    pub detour_fade_speed: f64,
 
     /// Anticipation horizon (s): a robot on a course that would bring it within
     /// `anticipation_clearance` of another robot within this time starts to step
@@ -120,9 +132,11 @@ impl Params {
             robot_safe_gap: 0.3,
             fov_half_angle_deg: 60.0,
             fov_outside_weight: 0.5,
+            fov_edge_deg: 15.0,
             obstacle_detour_gain: 1.0,
             robot_sidestep_gain: 1.0,
             side_bias: 0.3,
+            detour_fade_speed: 0.05,
             anticipation_horizon: 15.0,
             anticipation_range: 2.5,
             anticipation_clearance: 0.8,
@@ -172,9 +186,17 @@ impl Params {
         self.max_step_forward / self.step_period
     }
 
-    /// cos φ of the field of view.
-    pub fn fov_cos(&self) -> f64 {
-        self.fov_half_angle_deg.to_radians().cos()
+    /// The field of view's edge as cosines of the angle from the walking
+    /// direction: (outer, inner) = (cos(φ + edge), cos(φ − edge)), the angles
+    /// clipped to [0°, 180°]. Equal when the edge is 0.
+    pub fn fov_band(&self) -> crate::social_force::FovBand {
+        let phi = self.fov_half_angle_deg;
+        let edge = self.fov_edge_deg;
+        crate::social_force::FovBand {
+            outer: (phi + edge).min(180.0).to_radians().cos(),
+            inner: (phi - edge).max(0.0).to_radians().cos(),
+            outside: self.fov_outside_weight,
+        }
     }
 
     /// Centre distance below which the robot–robot term is active (b_s = 2R + gap).
@@ -200,7 +222,7 @@ impl Params {
 
     /// Checks every value against its allowed range; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let checks: [(&str, f64, f64, f64, bool); 24] = [
+        let checks: [(&str, f64, f64, f64, bool); 26] = [
             ("body_radius", self.body_radius, 0.01, 2.0, false),
             ("alpha", self.alpha, 0.0, 20.0, false),
             (
@@ -235,6 +257,7 @@ impl Params {
                 1.0,
                 true,
             ),
+            ("fov_edge_deg", self.fov_edge_deg, 0.0, 45.0, true),
             (
                 "obstacle_detour_gain",
                 self.obstacle_detour_gain,
@@ -250,6 +273,7 @@ impl Params {
                 true,
             ),
             ("side_bias", self.side_bias, 0.0, 10.0, true),
+            ("detour_fade_speed", self.detour_fade_speed, 0.0, 1.0, true),
             (
                 "anticipation_horizon",
                 self.anticipation_horizon,

@@ -62,14 +62,37 @@ impl Obstacle {
     }
 }
 
-/// Field-of-view weight w(e, f) of eq. 6: 1 if the source direction `f` (from the
-/// robot toward the source) lies within φ of the walking direction `e`, else c.
-pub fn fov_weight(e: Vec2, f: Vec2, cos_phi: f64, outside: f64) -> f64 {
-    if e.dot(&f) >= f.norm() * cos_phi {
-        1.0
-    } else {
-        outside
+/// The field of view's edge ([`crate::Params::fov_band`]): the cosines of the
+/// angles from the walking direction where the weight starts to fall (`inner`) and
+/// where it reaches `outside`, c (`outer`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FovBand {
+    pub outer: f64,
+    pub inner: f64,
+    pub outside: f64,
+}
+
+/// Field-of-view weight w(e, f) of eq. 6 for a unit walking direction `e` and a
+/// source direction `f` (from the robot toward the source): 1 within the band's
+/// inner angle, c beyond its outer one, and between them a smooth step
+/// (smoothstep of the cosine), so that the weight has no jump. A band of width 0
+/// is eq. 6's step: 1 if `f` lies within φ of `e`, else c.
+pub fn fov_weight(e: Vec2, f: Vec2, band: FovBand) -> f64 {
+    let n = f.norm();
+    let width = band.inner - band.outer;
+    if width <= 0.0 {
+        return if e.dot(&f) >= n * band.inner {
+            1.0
+        } else {
+            band.outside
+        };
     }
+    if n < 1e-12 {
+        // No direction: the source is where the robot is; count it as seen.
+        return 1.0;
+    }
+    let s = ((e.dot(&f) / n - band.outer) / width).clamp(0.0, 1.0);
+    band.outside + (1.0 - band.outside) * s * s * (3.0 - 2.0 * s)
 }
 
 /// Faded exponential potential `A·σ·exp(−x/σ)` cut off at `x_s` (see the module
@@ -236,12 +259,54 @@ mod tests {
         assert!(toward.norm() > away.norm());
     }
 
+    fn at(deg: f64) -> Vec2 {
+        let a = deg.to_radians();
+        Vec2::new(a.cos(), a.sin()) * 2.0
+    }
+
     #[test]
-    fn fov_weight_follows_eq6() {
+    fn fov_weight_follows_eq6_without_an_edge() {
         let e = Vec2::new(1.0, 0.0);
-        let cos60 = 60f64.to_radians().cos();
-        assert_eq!(fov_weight(e, Vec2::new(1.0, 0.5), cos60, 0.5), 1.0);
-        assert_eq!(fov_weight(e, Vec2::new(-1.0, 0.0), cos60, 0.5), 0.5);
-        assert_eq!(fov_weight(e, Vec2::new(0.0, 1.0), cos60, 0.5), 0.5);
+        let band = Params {
+            fov_edge_deg: 0.0,
+            ..Params::paper()
+        }
+        .fov_band();
+        assert_eq!(fov_weight(e, Vec2::new(1.0, 0.5), band), 1.0);
+        assert_eq!(fov_weight(e, Vec2::new(-1.0, 0.0), band), 0.5);
+        assert_eq!(fov_weight(e, Vec2::new(0.0, 1.0), band), 0.5);
+        assert_eq!(fov_weight(e, at(59.9), band), 1.0);
+        assert_eq!(fov_weight(e, at(60.1), band), 0.5);
+    }
+
+    #[test]
+    fn fov_weight_falls_smoothly_across_the_edge() {
+        let e = Vec2::new(1.0, 0.0);
+        let p = Params::paper();
+        let band = p.fov_band();
+        // Eq. 6 holds away from the edge, on both sides.
+        assert_eq!(fov_weight(e, at(44.9), band), 1.0);
+        assert_eq!(fov_weight(e, at(-44.9), band), 1.0);
+        assert_eq!(fov_weight(e, at(75.1), band), 0.5);
+        assert_eq!(fov_weight(e, at(180.0), band), 0.5);
+        // Across the edge it falls without a jump: one tenth of a degree never
+        // moves it by more than a hundredth.
+        let mut last = fov_weight(e, at(40.0), band);
+        for k in 1..=500 {
+            let w = fov_weight(e, at(40.0 + 0.1 * f64::from(k)), band);
+            assert!(w <= last + 1e-12, "not falling at {k}");
+            assert!(last - w < 0.01, "jump of {} at {k}", last - w);
+            last = w;
+        }
+        // The edge is clipped at the back: a 170° field with a 15° edge.
+        let wide = Params {
+            fov_half_angle_deg: 170.0,
+            ..Params::paper()
+        }
+        .fov_band();
+        assert_eq!(fov_weight(e, at(150.0), wide), 1.0);
+        let w = fov_weight(e, at(172.0), wide);
+        assert!(w > 0.5 && w < 1.0, "{w}");
+        assert_eq!(fov_weight(e, at(180.0), wide), 0.5);
     }
 }

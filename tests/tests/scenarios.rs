@@ -252,3 +252,38 @@ fn paper_fig10_robots_do_not_chatter_sideways() {
         );
     }
 }
+
+/// The robots of the small shipped scenarios walk without turns that chatter:
+/// no robot's turn rate reverses by more than 0.2 rad/s between two steps more
+/// than twice in a run (the report's `turn_reversals`). Before the field of view's
+/// edge was smoothed and the detours' side stopped following the heading, the
+/// paper run had 59 such reversals (R3 27 of them), head-on 6 and corridor-static 14.
+#[test]
+fn small_scenarios_turn_steadily() {
+    for name in ["paper-fig10", "head-on", "corridor-static"] {
+        let r = run(scenario(name));
+        let each: Vec<String> = r
+            .report
+            .robots
+            .iter()
+            .map(|x| format!("R{} {}", x.id, x.turn_reversals))
+            .collect();
+        println!("{name}: turn reversals {}", each.join(", "));
+        assert_eq!(
+            r.report.turn_reversals,
+            r.report
+                .robots
+                .iter()
+                .map(|x| x.turn_reversals)
+                .sum::<u32>()
+        );
+        for x in &r.report.robots {
+            assert!(
+                x.turn_reversals <= 2,
+                "{name}: R{} reverses its turn {} times",
+                x.id,
+                x.turn_reversals
+            );
+        }
+    }
+}
