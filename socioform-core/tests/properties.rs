@@ -1,7 +1,8 @@
 //! Properties of the pure control law over random inputs (proptest).
 //!
 //! - every command `control::step` returns is finite and within the walking limits,
-//!   for any finite input and for inputs with NaN, ±inf and 1e300 mixed in;
+//!   for any finite input and for inputs with NaN, ±inf and 1e300 mixed in (these
+//!   with any field of view, edge and detour fade the parameters allow);
 //! - each force is minus the gradient of its potential (central differences);
 //! - the order of neighbours, other robots and obstacles does not change the step;
 //! - a robot exactly at its reference with everyone else there too stands still,
@@ -29,6 +30,24 @@ const CASES: u32 = 256;
 
 fn preset() -> impl Strategy<Value = Params> {
     prop_oneof![Just(Params::paper()), Just(Params::helbing1995())]
+}
+
+/// A preset with its field of view and its detours' shaping anywhere in their
+/// allowed ranges (`Params::validate`), the ends included.
+fn shaped_preset() -> impl Strategy<Value = Params> {
+    let fov = prop_oneof![Just(0.0), Just(180.0), 0.0f64..=180.0];
+    let edge = prop_oneof![Just(0.0), Just(45.0), 0.0f64..=45.0];
+    let fade = prop_oneof![Just(0.0), Just(1.0), 0.0f64..=1.0];
+    (preset(), fov, edge, fade).prop_map(|(p, fov, edge, fade)| {
+        let p = Params {
+            fov_half_angle_deg: fov,
+            fov_edge_deg: edge,
+            detour_fade_speed: fade,
+            ..p
+        };
+        p.validate().expect("within the allowed ranges");
+        p
+    })
 }
 
 fn vec2(range: f64) -> impl Strategy<Value = Vec2> {
@@ -157,7 +176,7 @@ fn hostile_world() -> impl Strategy<Value = World> {
         (hostile_vec2(50.0), hostile_vec2(50.0)).prop_map(|(a, b)| Obstacle::Wall { a, b }),
     ];
     (
-        preset(),
+        shaped_preset(),
         pose,
         reference,
         proptest::collection::vec(neighbour, 0..=6),
