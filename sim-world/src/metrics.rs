@@ -11,8 +11,9 @@ use socioform_core::{Params, Vec2};
 use crate::world::World;
 
 /// A robot's turning reverses when its turn rate changes sign between two
-/// observed steps by more than this (rad/s): a fifth of the 0.7 rad/s between a
-/// full turn to the left and one to the right of the `paper` walk, per step.
+/// observed steps by more than this (rad/s): a seventh of the 1.4 rad/s between a
+/// full turn to the left and one to the right of the `paper` walk (±0.35 rad a
+/// 0.5 s step), or a turn command that changes by 0.1 rad a step.
 pub const TURN_REVERSAL_RATE: f64 = 0.2;
 
 /// Brute-force pair checks run at sample instants up to this many robots, on top of

@@ -183,7 +183,8 @@ fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
     }
     // Every factor below is continuous, and zero wherever a gate above cuts, so the
     // step aside never jumps: a jump makes two robots that answer each other chatter
-    // at the control rate.
+    // at the control rate. (With `fov_edge_deg = 0`, eq. 6's bare step, the field
+    // of view jumps at its edge here too: a user who asks for the step gets it.)
     //
     // The field of view, with its smooth edge.
     let seen = fov_weight(heading, rel, p.fov_band());

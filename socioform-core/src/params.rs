@@ -51,7 +51,9 @@ pub struct Params {
     /// the paper writes it). Chosen here: 15°. With the step, a source at the edge
     /// flips its force between full and c at every turn of 4° a control period
     /// makes, and the robot answers with full turns left and right at the control
-    /// rate (the paper run: 59 such reversals, 0 with the edge).
+    /// rate (with the step and the detours' old side, the paper run had 59 turn
+    /// reversals; a trial build with a like edge alone, 29; with the edge and the
+    /// detours' side and fade below, 0). Anticipation's field of view has the same edge.
     pub fov_edge_deg: f64,
 
     /// Detour gain: share of an obstacle's push turned into a sideways push around it
@@ -187,14 +189,16 @@ impl Params {
     }
 
     /// The field of view's edge as cosines of the angle from the walking
-    /// direction: (outer, inner) = (cos(φ + edge), cos(φ − edge)), the angles
-    /// clipped to [0°, 180°]. Equal when the edge is 0.
+    /// direction: (outer, inner) = (cos(φ + edge), cos(φ − edge)). The edge is
+    /// narrowed to fit between 0° and 180°, so that it stays centred on φ: a
+    /// field of 180° sees all round, one of 0° only dead ahead. Equal when the
+    /// edge is 0.
     pub fn fov_band(&self) -> crate::social_force::FovBand {
         let phi = self.fov_half_angle_deg;
-        let edge = self.fov_edge_deg;
+        let edge = self.fov_edge_deg.min(phi).min(180.0 - phi).max(0.0);
         crate::social_force::FovBand {
-            outer: (phi + edge).min(180.0).to_radians().cos(),
-            inner: (phi - edge).max(0.0).to_radians().cos(),
+            outer: (phi + edge).to_radians().cos(),
+            inner: (phi - edge).to_radians().cos(),
             outside: self.fov_outside_weight,
         }
     }

@@ -91,7 +91,12 @@ pub fn fov_weight(e: Vec2, f: Vec2, band: FovBand) -> f64 {
         // No direction: the source is where the robot is; count it as seen.
         return 1.0;
     }
-    let s = ((e.dot(&f) / n - band.outer) / width).clamp(0.0, 1.0);
+    let s = (e.dot(&f) / n - band.outer) / width;
+    if s.is_nan() {
+        // As eq. 6's comparison reads a NaN: not seen.
+        return band.outside;
+    }
+    let s = s.clamp(0.0, 1.0);
     band.outside + (1.0 - band.outside) * s * s * (3.0 - 2.0 * s)
 }
 
@@ -298,15 +303,27 @@ mod tests {
             assert!(last - w < 0.01, "jump of {} at {k}", last - w);
             last = w;
         }
-        // The edge is clipped at the back: a 170° field with a 15° edge.
-        let wide = Params {
-            fov_half_angle_deg: 170.0,
-            ..Params::paper()
-        }
-        .fov_band();
-        assert_eq!(fov_weight(e, at(150.0), wide), 1.0);
-        let w = fov_weight(e, at(172.0), wide);
-        assert!(w > 0.5 && w < 1.0, "{w}");
+        // The edge narrows to fit, centred on φ: a 170° field with a 15° edge
+        // falls from 160° to 180°.
+        let field = |deg: f64| {
+            Params {
+                fov_half_angle_deg: deg,
+                ..Params::paper()
+            }
+            .fov_band()
+        };
+        let wide = field(170.0);
+        assert_eq!(fov_weight(e, at(159.9), wide), 1.0);
+        let between = |w: f64| w > 0.5 && w < 1.0;
+        assert!(between(fov_weight(e, at(170.0), wide)));
         assert_eq!(fov_weight(e, at(180.0), wide), 0.5);
+        // 180° sees all round, 0° only dead ahead; 5° has an edge of 5°.
+        assert_eq!(fov_weight(e, at(180.0), field(180.0)), 1.0);
+        assert_eq!(fov_weight(e, at(0.0), field(0.0)), 1.0);
+        assert_eq!(fov_weight(e, at(1.0), field(0.0)), 0.5);
+        assert!(between(fov_weight(e, at(5.0), field(5.0))));
+        assert_eq!(fov_weight(e, at(10.1), field(5.0)), 0.5);
+        // A direction that is not a number is not seen, as eq. 6 reads it.
+        assert_eq!(fov_weight(e, Vec2::new(f64::NAN, 1.0), field(60.0)), 0.5);
     }
 }

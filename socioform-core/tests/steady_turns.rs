@@ -133,5 +133,7 @@ fn a_detour_fades_with_the_approach_speed() {
         );
     }
     // At and above the fade speed it is the whole detour.
-    assert!((sideways(&p, 0.08) - sideways(&unfaded, 0.08)).abs() < 1e-12);
+    for speed in [p.detour_fade_speed, 0.08] {
+        assert!((sideways(&p, speed) - sideways(&unfaded, speed)).abs() < 1e-12);
+    }
 }

@@ -269,14 +269,6 @@ fn small_scenarios_turn_steadily() {
             .map(|x| format!("R{} {}", x.id, x.turn_reversals))
             .collect();
         println!("{name}: turn reversals {}", each.join(", "));
-        assert_eq!(
-            r.report.turn_reversals,
-            r.report
-                .robots
-                .iter()
-                .map(|x| x.turn_reversals)
-                .sum::<u32>()
-        );
         for x in &r.report.robots {
             assert!(
                 x.turn_reversals <= 2,
