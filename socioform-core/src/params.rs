@@ -330,7 +330,7 @@ impl Params {
                 let open = if lo_inclusive { "[" } else { "(" };
                 return Err(ConfigError::OutOfRange {
                     key: format!("params.{key}"),
-                    value: value.to_string(),
+                    value: crate::error::shown(value),
                     allowed: format!("a number in {open}{lo}, {hi}]"),
                 });
             }

@@ -18,8 +18,10 @@ impl Limit {
             Ok(v + 0.0)
         } else {
             Err(format!(
-                "{v}: expected a number in [{}, {}]",
-                self.lo, self.hi
+                "{}: expected a number in [{}, {}]",
+                crate::error::shown(v),
+                self.lo,
+                self.hi
             ))
         }
     }

@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, Intrinsics};
-use crate::error::ConfigError;
+use crate::error::{shown, ConfigError};
 use crate::geometry::{rotate, Pose, Vec2};
 use crate::params::{Params, PRESETS};
 use crate::social_force::Obstacle;
@@ -217,7 +217,7 @@ impl CameraEntry {
             if v < 1.0 {
                 return Err(ConfigError::OutOfRange {
                     key: key(k),
-                    value: v.to_string(),
+                    value: shown(v),
                     allowed: "a focal length of at least 1 pixel".into(),
                 });
             }
@@ -473,7 +473,7 @@ fn check_finite(key: String, v: f64) -> Result<(), ConfigError> {
     } else {
         Err(ConfigError::OutOfRange {
             key,
-            value: v.to_string(),
+            value: shown(v),
             allowed: "a finite number".into(),
         })
     }
@@ -484,7 +484,7 @@ fn check_range(key: String, v: f64, lo: f64, hi: f64, what: &str) -> Result<(), 
     if v < lo || v > hi {
         return Err(ConfigError::OutOfRange {
             key,
-            value: v.to_string(),
+            value: shown(v),
             allowed: what.to_string(),
         });
     }
@@ -497,7 +497,7 @@ fn check_point(key: String, p: [f64; 2]) -> Result<Vec2, ConfigError> {
     if p[0].abs() > 1e6 || p[1].abs() > 1e6 {
         return Err(ConfigError::OutOfRange {
             key,
-            value: format!("[{}, {}]", p[0], p[1]),
+            value: format!("[{}, {}]", shown(p[0]), shown(p[1])),
             allowed: "coordinates within ±1e6 m".into(),
         });
     }

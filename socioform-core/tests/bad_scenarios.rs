@@ -374,3 +374,24 @@ fn a_robot_starting_in_an_obstacle_or_against_a_wall_is_refused() {
         ],
     );
 }
+
+#[test]
+fn a_huge_number_is_shown_in_exponent_form_not_in_all_its_digits() {
+    let msg = refused(&with(
+        "id = 4\nstart = [7.18, 0.44]",
+        "id = 4\nstart = [7.18, 0.44]\nheading_deg = 1e300",
+    ));
+    assert_says(
+        &msg,
+        &[
+            "robots[3].heading_deg",
+            "= 1e300:",
+            "an angle in [-360, 360] degrees",
+        ],
+    );
+    assert!(msg.len() < 120, "{msg}");
+    let msg = refused(&with("alpha = 0.5", "alpha = -1e200"));
+    assert_says(&msg, &["params.alpha", "= -1e200:"]);
+    let msg = refused(&with("start = [0.73, 1.19]", "start = [1e30, 1.19]"));
+    assert_says(&msg, &["robots[0].start", "[1e30, 1.19]"]);
+}
