@@ -47,7 +47,7 @@ use crate::consensus::{consensus_term, NeighbourError};
 use crate::geometry::{clamp_norm, perp_left, perp_right, Pose, Vec2};
 use crate::params::Params;
 use crate::safety::{self, Constraint};
-use crate::social_force::{fov_weight, obstacle_force, robot_force, Obstacle};
+use crate::social_force::{fov_weight, obstacle_force, robot_force, FovBand, Obstacle};
 use crate::virtual_structure::Reference;
 use crate::walking::{plan_step, StepCommand};
 
@@ -170,8 +170,9 @@ fn turned_push(force: Vec2, n: Vec2, approach: Vec2, p: &Params, gain: f64) -> V
 }
 
 /// Sideways velocity to step aside from a robot at relative position `p` (from me to
-/// it) with closing velocity `w` (my intended velocity minus its velocity).
-fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
+/// it) with closing velocity `w` (my intended velocity minus its velocity), seen
+/// through the field of view `band` (the step's own, worked out once per step).
+fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2, band: FovBand) -> Vec2 {
     let w2 = w.norm_squared();
     if p.anticipation_horizon <= 0.0 || w2 < 1e-6 {
         return Vec2::zeros();
@@ -187,7 +188,7 @@ fn anticipation(p: &Params, rel: Vec2, w: Vec2, heading: Vec2) -> Vec2 {
     // of view jumps at its edge here too: a user who asks for the step gets it.)
     //
     // The field of view, with its smooth edge.
-    let seen = fov_weight(heading, rel, p.fov_band());
+    let seen = fov_weight(heading, rel, band);
     // Faded in over the last half metre of the range.
     let near = ((p.anticipation_range - dist) / 0.5).clamp(0.0, 1.0);
     let tau = closing / w2;
@@ -308,7 +309,7 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
         } else {
             other.velocity
         };
-        robot_push += anticipation(p, -rij, rd.velocity - intent, heading);
+        robot_push += anticipation(p, -rij, rd.velocity - intent, heading, band);
         let allowed = 0.5 * (dist - inflation - 2.0 * radius - p.safety_margin);
         if allowed < max_disp {
             constraints.push(Constraint::new(n, allowed));
