@@ -203,6 +203,15 @@ fn run_live(
 }
 
 /// A run's summary and where its outputs are, on standard output.
+/// A scenario whose references run into a wall still runs (the robots stop at the
+/// wall, and the report says which goals were missed), but the user is told why
+/// before it starts.
+fn warn_walls_in_the_way(s: &socioform_core::scenario::Scenario, path: &std::path::Path) {
+    for w in s.walls_in_the_way() {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+}
+
 fn print_summary(report: &sim_world::metrics::Report, out: &std::path::Path) {
     print_out(&format!(
         "{}  outputs: {}\n",
@@ -261,6 +270,7 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
+            warn_walls_in_the_way(&s, &scenario);
             use socioform_core::run_limits as lim;
             let checks = [
                 (lim::TIME_SCALE, time_scale),
@@ -324,6 +334,7 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
+            warn_walls_in_the_way(&s, &scenario);
             let source = match sim_world::record::ScenarioSource::read(&scenario) {
                 Ok(s) => s,
                 Err(e) => {

@@ -52,9 +52,88 @@ pub fn shown(v: f64) -> String {
     }
 }
 
+/// serde's message for a value of the wrong type, with Rust's type names said in
+/// words: `expected f64` becomes `expected a number`, `expected u32` says which
+/// whole numbers are allowed. A user writing a scenario has no reason to know what
+/// a `u32` is.
+pub fn plain_types(message: &str) -> String {
+    const WORDS: [(&str, &str); 12] = [
+        ("f64", "a number"),
+        ("f32", "a number"),
+        ("u8", "a whole number from 0 to 255"),
+        ("u16", "a whole number from 0 to 65535"),
+        ("u32", "a whole number from 0 to 4294967295"),
+        ("u64", "a whole number from 0 to 18446744073709551615"),
+        ("usize", "a whole number from 0 to 18446744073709551615"),
+        ("i32", "a whole number from -2147483648 to 2147483647"),
+        ("i64", "a whole number"),
+        ("a sequence", "a list [...]"),
+        ("a map", "a table"),
+        ("struct", "a table"),
+    ];
+    let word_end = |s: &str| {
+        s.find(|c: char| !(c.is_alphanumeric() || c == '_'))
+            .unwrap_or(s.len())
+    };
+    let mut out = String::with_capacity(message.len());
+    let mut rest = message;
+    while let Some(at) = rest.find("expected ") {
+        let (head, tail) = rest.split_at(at + "expected ".len());
+        out.push_str(head);
+        rest = tail;
+        for (rust, words) in WORDS {
+            let ends_word = rest
+                .strip_prefix(rust)
+                .is_some_and(|after| word_end(after) == 0);
+            if ends_word {
+                out.push_str(words);
+                rest = &rest[rust.len()..];
+                // serde names a struct by its Rust name: `struct GroupEntry`.
+                if rust == "struct" {
+                    if let Some(name) = rest.strip_prefix(' ') {
+                        rest = &name[word_end(name)..];
+                    }
+                }
+                break;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
 #[cfg(test)]
 mod tests {
-    use super::shown;
+    use super::{plain_types, shown};
+
+    #[test]
+    fn rust_type_names_in_a_refusal_are_said_in_words() {
+        assert_eq!(
+            plain_types("invalid type: string \"fast\", expected f64"),
+            "invalid type: string \"fast\", expected a number"
+        );
+        assert_eq!(
+            plain_types("invalid value: integer `-1`, expected u32"),
+            "invalid value: integer `-1`, expected a whole number from 0 to 4294967295"
+        );
+        assert_eq!(
+            plain_types("invalid type: integer `3`, expected a sequence"),
+            "invalid type: integer `3`, expected a list [...]"
+        );
+        // Only a whole word after "expected" is a type name.
+        assert_eq!(
+            plain_types("expected u32s or f64_x, expected one of `a`, `b`"),
+            "expected u32s or f64_x, expected one of `a`, `b`"
+        );
+        assert_eq!(
+            plain_types("invalid type: integer `3`, expected struct GroupEntry"),
+            "invalid type: integer `3`, expected a table"
+        );
+        assert_eq!(
+            plain_types("missing field `speed`"),
+            "missing field `speed`"
+        );
+    }
 
     #[test]
     fn a_refused_number_is_shown_short() {

@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, Intrinsics};
-use crate::error::{shown, ConfigError};
+use crate::error::{plain_types, shown, ConfigError};
 use crate::geometry::{rotate, Pose, Vec2};
 use crate::params::{Params, PRESETS};
 use crate::social_force::Obstacle;
@@ -467,6 +467,94 @@ fn check_starts_apart(
     Ok(())
 }
 
+/// No two robots' goals, and no robot's goal and an obstacle, are closer than
+/// the bodies allow: such a robot could never reach its goal, and the run would
+/// report it as missed however well the law walked (touching is allowed).
+fn check_goals_apart(
+    robots: &[RobotSpec],
+    groups: &[GroupSpec],
+    params: &Params,
+    obstacles: &[ObstacleSpec],
+) -> Result<(), ConfigError> {
+    const TOUCH: f64 = 1e-9;
+    let r = params.body_radius;
+    let goal = |k: usize| {
+        let spec = &robots[k];
+        let g = &groups[spec.group];
+        g.path.state(f64::MAX / 4.0).reference(spec.offset).position
+    };
+    let goals: Vec<Vec2> = (0..robots.len()).map(goal).collect();
+    let key = |k: usize| format!("groups[{}]", robots[k].group);
+    for k in 0..robots.len() {
+        let at = goals[k];
+        for j in 0..k {
+            let d = (at - goals[j]).norm();
+            if d < 2.0 * r - TOUCH {
+                return Err(ConfigError::Invalid {
+                    key: key(k),
+                    message: format!(
+                        "robot {}'s goal ({:.2}, {:.2}) is {d:.3} m from robot {}'s goal \
+                         (centres), closer than two bodies ({:.2} m): they cannot both reach \
+                         them",
+                        robots[k].id,
+                        at.x,
+                        at.y,
+                        robots[j].id,
+                        2.0 * r
+                    ),
+                });
+            }
+        }
+        for o in obstacles {
+            let (what, at_core) = match o.shape {
+                Obstacle::Circle { radius, .. } => ("obstacle", -radius),
+                Obstacle::Wall { .. } => ("wall", 0.0),
+            };
+            let gap = o.shape.distance_and_normal(at).map_or(at_core, |(d, _)| d);
+            if gap < r - TOUCH {
+                return Err(ConfigError::Invalid {
+                    key: key(k),
+                    message: format!(
+                        "robot {}'s goal ({:.2}, {:.2}) is {gap:.3} m from {what} {}'s \
+                         surface, closer than its body's radius ({r:.2} m): it cannot reach it",
+                        robots[k].id, at.x, at.y, o.id
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A group whose robots' references come within a body's radius of a wall: those
+/// robots cannot be where their references are, since no step crosses a wall
+/// (`Scenario::walls_in_the_way`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WallInTheWay {
+    pub group: String,
+    pub wall: u32,
+    /// The robots' ids, in the order of the scenario.
+    pub robots: Vec<u32>,
+    /// When the first of them comes that close (s).
+    pub first_s: f64,
+}
+
+impl std::fmt::Display for WallInTheWay {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let ids: Vec<String> = self.robots.iter().map(|id| format!("R{id}")).collect();
+        write!(
+            f,
+            "group \"{}\": the references of {} come within a body's radius of wall {} \
+             (first at t = {:.1} s), so they cannot follow them there: no step crosses a \
+             wall; move the path or the wall",
+            self.group,
+            ids.join(", "),
+            self.wall,
+            self.first_s
+        )
+    }
+}
+
 fn check_finite(key: String, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() {
         Ok(())
@@ -542,7 +630,7 @@ pub fn resolve_params(preset: &str, overrides: &toml::Table) -> Result<Params, C
         serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
             ConfigError::Invalid {
                 key: format!("params.{}", e.path()),
-                message: e.inner().message().trim().to_string(),
+                message: plain_types(e.inner().message().trim()),
             }
         })?;
     params.validate()?;
@@ -565,7 +653,7 @@ impl Scenario {
         let file: ScenarioFile = serde_path_to_error::deserialize(toml::Value::Table(table))
             .map_err(|e| {
                 let path = e.path().to_string();
-                let inner = e.inner().message().trim().to_string();
+                let inner = plain_types(e.inner().message().trim());
                 if path == "." || path.is_empty() {
                     parse_err(origin, inner)
                 } else {
@@ -849,6 +937,7 @@ impl Scenario {
             })
             .collect();
         let mut robots = robots;
+        check_goals_apart(&robots, &groups, &params, &obstacles)?;
         assign_markers(&f, &mut robots, &mut obstacles)?;
         let camera = f.camera.clone().unwrap_or_default().check()?;
 
@@ -892,6 +981,64 @@ impl Scenario {
             .iter()
             .map(|g| g.start_time + g.path.duration())
             .fold(0.0, f64::max)
+    }
+
+    /// Where the robots' references pass within a body's radius of a wall, from
+    /// the start until every center has finished (sampled every `dt`; a reference
+    /// moves a few millimetres a sample, so one that crosses a wall is caught). A
+    /// reference through a round obstacle is what the avoidance is for and is not
+    /// named; a wall cannot be walked round where it closes a hall. One entry per
+    /// group and wall, with the robots it concerns.
+    pub fn walls_in_the_way(&self) -> Vec<WallInTheWay> {
+        let r = self.params.body_radius;
+        let walls: Vec<(u32, Obstacle)> = self
+            .obstacles
+            .iter()
+            .filter(|o| matches!(o.shape, Obstacle::Wall { .. }))
+            .map(|o| (o.id, o.shape))
+            .collect();
+        let mut found: Vec<WallInTheWay> = Vec::new();
+        if walls.is_empty() {
+            return found;
+        }
+        let end = self.paths_end();
+        let samples = (end / self.dt).ceil().min(1e6) as usize;
+        for (k, robot) in self.robots.iter().enumerate() {
+            // When the reference first comes that close to each wall.
+            let mut first: Vec<Option<f64>> = vec![None; walls.len()];
+            for i in 0..=samples {
+                let t = i as f64 * self.dt;
+                let p = self.reference(k, t).position;
+                for (w, &(_, shape)) in walls.iter().enumerate() {
+                    if first[w].is_none()
+                        && shape.distance_and_normal(p).map_or(0.0, |(d, _)| d) < r
+                    {
+                        first[w] = Some(t);
+                    }
+                }
+            }
+            for (w, t) in first.into_iter().enumerate() {
+                let Some(t) = t else { continue };
+                let wall = walls[w].0;
+                let group = &self.groups[robot.group].name;
+                match found
+                    .iter_mut()
+                    .find(|w| w.group == *group && w.wall == wall)
+                {
+                    Some(w) => {
+                        w.robots.push(robot.id);
+                        w.first_s = w.first_s.min(t);
+                    }
+                    None => found.push(WallInTheWay {
+                        group: group.clone(),
+                        wall,
+                        robots: vec![robot.id],
+                        first_s: t,
+                    }),
+                }
+            }
+        }
+        found
     }
 
     /// The obstacles' shapes.

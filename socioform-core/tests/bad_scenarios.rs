@@ -138,19 +138,34 @@ fn a_speed_given_as_text_names_the_key_and_the_type_expected() {
         "members = [1, 2, 3]\nspeed = 0.1\n",
         "members = [1, 2, 3]\nspeed = \"fast\"\n",
     ));
-    assert_says(&msg, &["groups[0].speed", "\"fast\"", "expected f64"]);
+    assert_says(&msg, &["groups[0].speed", "\"fast\"", "expected a number"]);
 }
 
 #[test]
 fn a_start_with_text_in_it_names_the_coordinate_and_the_type_expected() {
     let msg = refused(&with("start = [0.73, 1.19]", "start = [1, \"a\"]"));
-    assert_says(&msg, &["robots[0].start[1]", "\"a\"", "expected f64"]);
+    assert_says(&msg, &["robots[0].start[1]", "\"a\"", "expected a number"]);
 }
 
 #[test]
 fn a_parameter_given_as_text_names_the_parameter_and_the_type_expected() {
     let msg = refused(&with("alpha = 0.5", "alpha = \"high\""));
-    assert_says(&msg, &["params.alpha", "\"high\"", "expected f64"]);
+    assert_says(&msg, &["params.alpha", "\"high\"", "expected a number"]);
+}
+
+#[test]
+fn a_negative_or_fractional_robot_id_says_which_ids_are_allowed_in_words() {
+    for bad in ["id = -1", "id = 1.5"] {
+        let msg = refused(&BASE.replacen("id = 1", bad, 1));
+        assert_says(
+            &msg,
+            &[
+                "robots[0].id",
+                "expected a whole number from 0 to 4294967295",
+            ],
+        );
+        assert!(!msg.contains("u32"), "a Rust type name in {msg:?}");
+    }
 }
 
 // ------------------------------------------------------------- adjacency shape
@@ -394,4 +409,93 @@ fn a_huge_number_is_shown_in_exponent_form_not_in_all_its_digits() {
     assert_says(&msg, &["params.alpha", "= -1e200:"]);
     let msg = refused(&with("start = [0.73, 1.19]", "start = [1e30, 1.19]"));
     assert_says(&msg, &["robots[0].start", "[1e30, 1.19]"]);
+}
+
+// ------------------------------------------------------------- goals
+
+#[test]
+fn goals_closer_than_two_bodies_are_refused() {
+    // R4 would end 0.17 m from R3's goal, (6.0, 0.43).
+    let msg = refused(&with(
+        "waypoints = [[0.0, 0.6]]",
+        "waypoints = [[6.0, 0.6]]",
+    ));
+    assert_says(
+        &msg,
+        &[
+            "groups[1]",
+            "robot 4's goal (6.00, 0.60) is 0.170 m from robot 3's goal",
+            "closer than two bodies (0.40 m)",
+            "cannot both reach them",
+        ],
+    );
+    // Touching is allowed: 0.40 m apart, centre to centre.
+    Scenario::from_toml_str(
+        &with("waypoints = [[0.0, 0.6]]", "waypoints = [[6.0, 0.03]]"),
+        ORIGIN,
+    )
+    .expect("goals touching");
+}
+
+#[test]
+fn a_goal_in_an_obstacle_or_against_a_wall_is_refused() {
+    let msg = refused(&with(
+        "waypoints = [[0.0, 0.6]]",
+        "waypoints = [[2.1, 0.6]]",
+    ));
+    assert_says(
+        &msg,
+        &[
+            "groups[1]",
+            "robot 4's goal (2.10, 0.60) is -0.050 m from obstacle 1's surface",
+            "closer than its body's radius (0.20 m): it cannot reach it",
+        ],
+    );
+    let msg = refused(&with(
+        "waypoints = [[0.0, 0.6]]",
+        "waypoints = [[4.0, -0.9]]",
+    ));
+    assert_says(&msg, &["robot 4's goal (4.00, -0.90) is 0.100 m from wall"]);
+}
+
+// ------------------------------------------------------------- walls in the way
+
+#[test]
+fn references_that_run_into_a_wall_are_named_but_the_scenario_runs() {
+    let ok = Scenario::from_toml_str(BASE, ORIGIN).expect("base");
+    assert!(
+        ok.walls_in_the_way().is_empty(),
+        "{:?}",
+        ok.walls_in_the_way()
+    );
+    // The formation walks 3 m south as well, through the wall at y = -1: R3, the
+    // lowest, reaches a body's radius of it first.
+    let s = Scenario::from_toml_str(
+        &with("travel = [[6.0, 0.0]]", "travel = [[6.0, -3.0]]"),
+        ORIGIN,
+    )
+    .expect("a path through a wall is a warning, not a refusal");
+    let found = s.walls_in_the_way();
+    assert_eq!(found.len(), 1, "{found:?}");
+    let w = &found[0];
+    assert_eq!(w.group, "formation");
+    assert_eq!(w.robots, vec![1, 2, 3]);
+    let wall = s
+        .obstacles
+        .iter()
+        .find(|o| o.id == w.wall)
+        .expect("the wall");
+    assert!(matches!(
+        wall.shape,
+        socioform_core::social_force::Obstacle::Wall { .. }
+    ));
+    // R3 starts at y = 0.43 and its reference falls 3 m over a 45^0.5 m path
+    // walked at 0.1 m/s: it is a body's radius (0.2 m) above the wall, at
+    // y = -0.8, after (0.43 + 0.8) × 45^0.5 / 3 / 0.1 s ≈ 27.5 s.
+    assert!((w.first_s - 27.5).abs() < 0.15, "first at {} s", w.first_s);
+    let line = w.to_string();
+    assert!(
+        line.contains("group \"formation\"") && line.contains("R1, R2, R3"),
+        "{line}"
+    );
 }

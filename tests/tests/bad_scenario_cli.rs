@@ -149,7 +149,10 @@ fn a_speed_given_as_text_is_refused_with_exit_code_2_and_one_line() {
         &with("speed = 0.1", "speed = \"fast\""),
         "groups[0].speed",
     );
-    assert!(line.contains("expected f64"), "{line:?}");
+    assert!(
+        line.contains("expected a number") && !line.contains("f64"),
+        "{line:?}"
+    );
 }
 
 /// A live vision run of a scenario whose robot starts out of the camera's image is

@@ -61,8 +61,12 @@ pub struct Calibration {
 
 /// Parses and checks calibration text; `origin` names it in errors.
 pub fn parse(text: &str, origin: &str) -> anyhow::Result<Calibration> {
-    let f: File =
-        toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {}", e.message().trim()))?;
+    let f: File = toml::from_str(text).map_err(|e| {
+        anyhow::anyhow!(
+            "{origin}: {}",
+            socioform_core::error::plain_types(e.message().trim())
+        )
+    })?;
     let spec = f
         .camera
         .unwrap_or_default()
