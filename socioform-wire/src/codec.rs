@@ -19,7 +19,7 @@ pub enum WireError {
     WrongSchema { found: u32, expected: u32 },
     #[error("field `{field}` is not finite")]
     NonFinite { field: &'static str },
-    #[error("field `{field}` = {value} is out of range")]
+    #[error("field `{field}` = {} is out of range", socioform_core::error::shown(*.value))]
     OutOfRange { field: &'static str, value: f64 },
 }
 
@@ -182,10 +182,10 @@ mod tests {
         });
         assert_eq!(decode::<RobotPose>(&q).unwrap_err().cause(), "out-of-range");
         let far = encode(&RobotPose { x: 1e300, ..pose() });
-        assert_eq!(
-            decode::<RobotPose>(&far).unwrap_err().cause(),
-            "out-of-range"
-        );
+        let e = decode::<RobotPose>(&far).unwrap_err();
+        assert_eq!(e.cause(), "out-of-range");
+        // The drop's log line shows the number short, not in its 301 digits.
+        assert_eq!(e.to_string(), "field `x` = 1e300 is out of range");
         // Wall-time stamps (real robots) are in range; a command's `answers` too.
         let wall = StepCmd {
             schema: SCHEMA,
