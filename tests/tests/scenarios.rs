@@ -123,9 +123,49 @@ fn crossing_formations_pass_each_other() {
     }
 }
 
+/// Every shipped scenario loads, and no robot's reference runs into a wall, where
+/// the robot would have to stop and miss its goal (hall-crossing-100 once sent its
+/// north formations' goals past the hall's north wall).
+#[test]
+fn no_shipped_scenario_sends_a_reference_into_a_wall() {
+    let dir = socioform_tests::workspace().join("deploy/scenarios");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("read {}: {e}", dir.display()))
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            name.strip_suffix(".toml").map(str::to_string)
+        })
+        .collect();
+    names.sort();
+    assert!(names.len() >= 6, "shipped scenarios: {names:?}");
+    for name in names {
+        let found = scenario(&name).walls_in_the_way();
+        assert!(
+            found.is_empty(),
+            "{name}: {:?}",
+            found.iter().map(|w| w.to_string()).collect::<Vec<_>>()
+        );
+    }
+}
+
 #[test]
 fn hall_100_no_overlap_and_95_percent_reach_their_goals() {
     let r = run(scenario("hall-100"));
+    assert_eq!(r.report.robots_count, 100);
+    assert_no_overlap(&r);
+    assert!(
+        r.report.reached_fraction >= 0.95,
+        "reached {}",
+        r.report.reached_fraction
+    );
+}
+
+/// Four formations walk north through the six east/west formations of the hall:
+/// every formation gets through (in the hall as it was, the north formations'
+/// goals lay past the north wall, and they stood in the top lane's way).
+#[test]
+fn hall_crossing_100_no_overlap_and_95_percent_reach_their_goals() {
+    let r = run(scenario("hall-crossing-100"));
     assert_eq!(r.report.robots_count, 100);
     assert_no_overlap(&r);
     assert!(
