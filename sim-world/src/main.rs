@@ -202,9 +202,9 @@ fn run_live(
     })
 }
 
-/// A run's summary and where its outputs are, on standard output.
-/// A scenario whose references run into a wall still runs (the robots stop at the
-/// wall, and the report says which goals were missed), but the user is told why
+/// A scenario whose references run into a wall still runs (a robot stops at the
+/// wall, since no step crosses one, and misses its goal if its reference ends
+/// beyond it; the report says which goals were missed), but the user is told why
 /// before it starts.
 fn warn_walls_in_the_way(s: &socioform_core::scenario::Scenario, path: &std::path::Path) {
     for w in s.walls_in_the_way() {
@@ -212,6 +212,7 @@ fn warn_walls_in_the_way(s: &socioform_core::scenario::Scenario, path: &std::pat
     }
 }
 
+/// A run's summary and where its outputs are, on standard output.
 fn print_summary(report: &sim_world::metrics::Report, out: &std::path::Path) {
     print_out(&format!(
         "{}  outputs: {}\n",
@@ -270,7 +271,6 @@ fn main() -> ExitCode {
                 Ok(s) => s,
                 Err(code) => return code,
             };
-            warn_walls_in_the_way(&s, &scenario);
             use socioform_core::run_limits as lim;
             let checks = [
                 (lim::TIME_SCALE, time_scale),
@@ -294,6 +294,7 @@ fn main() -> ExitCode {
                     tracing::warn!("running anyway (--allow-unseen): {refusal}");
                 }
             }
+            warn_walls_in_the_way(&s, &scenario);
             let source = match sim_world::record::ScenarioSource::read(&scenario) {
                 Ok(s) => s,
                 Err(e) => {
@@ -415,14 +416,26 @@ fn main() -> ExitCode {
                 Some(a) => a,
                 None => std::env::current_exe()?.with_file_name("agent"),
             };
-            let lines = runtime()?.block_on(sim_world::latency::bench_latency(
-                &robots,
-                robots_per_agent.map(|k| k as usize),
-                rate,
-                seconds,
-                &agent,
-                &cfg,
-            ))?;
+            // A stop (SIGINT, SIGTERM) drops the run, and with it its agent and
+            // bench-pong processes, which are killed when dropped: without this a
+            // SIGTERM ended sim-world alone and left its agents running.
+            let lines = runtime()?.block_on(async {
+                let stop = socioform_net::shutdown::listen();
+                tokio::select! {
+                    r = sim_world::latency::bench_latency(
+                        &robots,
+                        robots_per_agent.map(|k| k as usize),
+                        rate,
+                        seconds,
+                        &agent,
+                        &cfg,
+                    ) => r,
+                    _ = stop.wait() => Err(anyhow::anyhow!(
+                        "stopped by a signal before the benchmark ended; its agent \
+                         processes are stopped"
+                    )),
+                }
+            })?;
             for l in lines {
                 print_out(&format!("{}\n", serde_json::to_string(&l)?));
             }

@@ -55,7 +55,8 @@ pub fn shown(v: f64) -> String {
 /// serde's message for a value of the wrong type, with Rust's type names said in
 /// words: `expected f64` becomes `expected a number`, `expected u32` says which
 /// whole numbers are allowed. A user writing a scenario has no reason to know what
-/// a `u32` is.
+/// a `u32` is. Only the word `expected` outside quotes counts: what the user wrote
+/// (serde quotes it, `"…"` or `` `…` ``) is left as it is.
 pub fn plain_types(message: &str) -> String {
     const WORDS: [(&str, &str); 12] = [
         ("f64", "a number"),
@@ -63,42 +64,56 @@ pub fn plain_types(message: &str) -> String {
         ("u8", "a whole number from 0 to 255"),
         ("u16", "a whole number from 0 to 65535"),
         ("u32", "a whole number from 0 to 4294967295"),
-        ("u64", "a whole number from 0 to 18446744073709551615"),
-        ("usize", "a whole number from 0 to 18446744073709551615"),
+        ("u64", "a whole number, 0 or more"),
+        ("usize", "a whole number, 0 or more"),
         ("i32", "a whole number from -2147483648 to 2147483647"),
         ("i64", "a whole number"),
         ("a sequence", "a list [...]"),
         ("a map", "a table"),
         ("struct", "a table"),
     ];
-    let word_end = |s: &str| {
-        s.find(|c: char| !(c.is_alphanumeric() || c == '_'))
-            .unwrap_or(s.len())
-    };
+    const EXPECTED: &str = "expected ";
+    let is_word = |c: char| c.is_alphanumeric() || c == '_';
+    let word_end = |s: &str| s.find(|c: char| !is_word(c)).unwrap_or(s.len());
     let mut out = String::with_capacity(message.len());
-    let mut rest = message;
-    while let Some(at) = rest.find("expected ") {
-        let (head, tail) = rest.split_at(at + "expected ".len());
-        out.push_str(head);
-        rest = tail;
-        for (rust, words) in WORDS {
-            let ends_word = rest
-                .strip_prefix(rust)
-                .is_some_and(|after| word_end(after) == 0);
-            if ends_word {
+    let mut quote: Option<char> = None;
+    let mut before: Option<char> = None;
+    let mut i = 0;
+    while i < message.len() {
+        let rest = &message[i..];
+        let c = rest.chars().next().unwrap_or(' ');
+        if let Some(q) = quote {
+            if c == q {
+                quote = None;
+            }
+        } else if c == '"' || c == '`' {
+            quote = Some(c);
+        } else if rest.starts_with(EXPECTED) && !before.is_some_and(is_word) {
+            let after = &rest[EXPECTED.len()..];
+            let found = WORDS.iter().find(|(rust, _)| {
+                after
+                    .strip_prefix(rust)
+                    .is_some_and(|tail| word_end(tail) == 0)
+            });
+            if let Some((rust, words)) = found {
+                out.push_str(EXPECTED);
                 out.push_str(words);
-                rest = &rest[rust.len()..];
+                let mut tail = &after[rust.len()..];
                 // serde names a struct by its Rust name: `struct GroupEntry`.
-                if rust == "struct" {
-                    if let Some(name) = rest.strip_prefix(' ') {
-                        rest = &name[word_end(name)..];
+                if *rust == "struct" {
+                    if let Some(name) = tail.strip_prefix(' ') {
+                        tail = &name[word_end(name)..];
                     }
                 }
-                break;
+                i = message.len() - tail.len();
+                before = words.chars().last();
+                continue;
             }
         }
+        out.push(c);
+        before = Some(c);
+        i += c.len_utf8();
     }
-    out.push_str(rest);
     out
 }
 
@@ -120,10 +135,24 @@ mod tests {
             plain_types("invalid type: integer `3`, expected a sequence"),
             "invalid type: integer `3`, expected a list [...]"
         );
-        // Only a whole word after "expected" is a type name.
+        // Only a whole word after "expected" is a type name, only a whole word
+        // "expected" counts, and nothing inside the user's own quoted text.
         assert_eq!(
             plain_types("expected u32s or f64_x, expected one of `a`, `b`"),
             "expected u32s or f64_x, expected one of `a`, `b`"
+        );
+        assert_eq!(plain_types("unexpected f64"), "unexpected f64");
+        assert_eq!(
+            plain_types("invalid type: string \"expected u8 é\", expected f64"),
+            "invalid type: string \"expected u8 é\", expected a number"
+        );
+        assert_eq!(
+            plain_types("unknown field `expected f64`, expected one of `a`"),
+            "unknown field `expected f64`, expected one of `a`"
+        );
+        assert_eq!(
+            plain_types("expected u64, expected usize"),
+            "expected a whole number, 0 or more, expected a whole number, 0 or more"
         );
         assert_eq!(
             plain_types("invalid type: integer `3`, expected struct GroupEntry"),

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, Intrinsics};
 use crate::error::{plain_types, shown, ConfigError};
-use crate::geometry::{rotate, Pose, Vec2};
+use crate::geometry::{closest_point_on_segment, rotate, Pose, Vec2};
 use crate::params::{Params, PRESETS};
 use crate::social_force::Obstacle;
 use crate::virtual_structure::{CenterPath, Reference};
@@ -555,6 +555,24 @@ impl std::fmt::Display for WallInTheWay {
     }
 }
 
+/// The shortest distance between segments `p0p1` and `q0q1` (0 if they cross).
+fn segments_distance(p0: Vec2, p1: Vec2, q0: Vec2, q1: Vec2) -> f64 {
+    let cross = |o: Vec2, a: Vec2, b: Vec2| (a - o).perp(&(b - o));
+    let (d1, d2) = (cross(q0, q1, p0), cross(q0, q1, p1));
+    let (d3, d4) = (cross(p0, p1, q0), cross(p0, p1, q1));
+    if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+        return 0.0;
+    }
+    [
+        (p0 - closest_point_on_segment(p0, q0, q1)).norm(),
+        (p1 - closest_point_on_segment(p1, q0, q1)).norm(),
+        (q0 - closest_point_on_segment(q0, p0, p1)).norm(),
+        (q1 - closest_point_on_segment(q1, p0, p1)).norm(),
+    ]
+    .into_iter()
+    .fold(f64::INFINITY, f64::min)
+}
+
 fn check_finite(key: String, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() {
         Ok(())
@@ -984,38 +1002,46 @@ impl Scenario {
     }
 
     /// Where the robots' references pass within a body's radius of a wall, from
-    /// the start until every center has finished (sampled every `dt`; a reference
-    /// moves a few millimetres a sample, so one that crosses a wall is caught). A
-    /// reference through a round obstacle is what the avoidance is for and is not
-    /// named; a wall cannot be walked round where it closes a hall. One entry per
-    /// group and wall, with the robots it concerns.
+    /// the start until every center has finished or the run's `duration` is up,
+    /// whichever comes first. Each reference is followed as a chain of straight
+    /// pieces between instants `dt` apart (at most 20000 of them; a longer walk
+    /// takes longer pieces), and a piece is measured whole against each wall, so
+    /// a reference that crosses a wall between two instants is caught however
+    /// fast it walks. A reference through a round obstacle is what the avoidance
+    /// is for and is not named. One entry per group and wall, with the robots it
+    /// concerns.
     pub fn walls_in_the_way(&self) -> Vec<WallInTheWay> {
+        const PIECES: f64 = 20000.0;
+        const TOUCH: f64 = 1e-9;
         let r = self.params.body_radius;
-        let walls: Vec<(u32, Obstacle)> = self
+        let walls: Vec<(u32, Vec2, Vec2)> = self
             .obstacles
             .iter()
-            .filter(|o| matches!(o.shape, Obstacle::Wall { .. }))
-            .map(|o| (o.id, o.shape))
+            .filter_map(|o| match o.shape {
+                Obstacle::Wall { a, b } => Some((o.id, a, b)),
+                Obstacle::Circle { .. } => None,
+            })
             .collect();
         let mut found: Vec<WallInTheWay> = Vec::new();
-        if walls.is_empty() {
+        let end = self.paths_end().min(self.duration);
+        if walls.is_empty() || !(end.is_finite() && end >= 0.0) {
             return found;
         }
-        let end = self.paths_end();
-        let samples = (end / self.dt).ceil().min(1e6) as usize;
+        let pieces = (end / self.dt).ceil().clamp(1.0, PIECES);
+        let step = end / pieces;
         for (k, robot) in self.robots.iter().enumerate() {
             // When the reference first comes that close to each wall.
             let mut first: Vec<Option<f64>> = vec![None; walls.len()];
-            for i in 0..=samples {
-                let t = i as f64 * self.dt;
-                let p = self.reference(k, t).position;
-                for (w, &(_, shape)) in walls.iter().enumerate() {
-                    if first[w].is_none()
-                        && shape.distance_and_normal(p).map_or(0.0, |(d, _)| d) < r
-                    {
+            let mut from = self.reference(k, 0.0).position;
+            for i in 0..=(pieces as usize) {
+                let t = i as f64 * step;
+                let to = self.reference(k, t).position;
+                for (w, &(_, a, b)) in walls.iter().enumerate() {
+                    if first[w].is_none() && segments_distance(from, to, a, b) < r - TOUCH {
                         first[w] = Some(t);
                     }
                 }
+                from = to;
             }
             for (w, t) in first.into_iter().enumerate() {
                 let Some(t) = t else { continue };

@@ -499,3 +499,47 @@ fn references_that_run_into_a_wall_are_named_but_the_scenario_runs() {
         "{line}"
     );
 }
+
+#[test]
+fn a_fast_reference_that_jumps_a_wall_between_two_instants_is_named_and_one_after_the_run_is_not() {
+    // One robot walking +x at 5 m/s, sampled every second (5 m apart): no
+    // instant of its reference is near the thin wall at x = 2.5, but the piece
+    // between t = 0 and 1 s crosses it.
+    let text = |duration: &str| {
+        format!(
+            r#"name = "fast"
+duration = {duration}
+dt = 1.0
+sample_period = 1.0
+[[robots]]
+id = 1
+start = [0.0, 0.0]
+[[walls]]
+id = 7
+from = [2.5, -1.0]
+to = [2.5, 1.0]
+[[groups]]
+name = "dash"
+members = [1]
+speed = 5.0
+waypoints = [[20.0, 0.0]]
+"#
+        )
+    };
+    let s = Scenario::from_toml_str(&text("10.0"), ORIGIN).expect("parses");
+    let found = s.walls_in_the_way();
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert_eq!((found[0].wall, found[0].robots.clone()), (7, vec![1]));
+    assert!(found[0].first_s <= 1.0 + 1e-9, "{found:?}");
+    // A path beyond the wall that the run never reaches: a wall at x = 12.5 is
+    // crossed at t = 2.5 s, after a 2 s run.
+    let later = text("2.0")
+        .replace("[2.5, -1.0]", "[12.5, -1.0]")
+        .replace("[2.5, 1.0]", "[12.5, 1.0]");
+    let s = Scenario::from_toml_str(&later, ORIGIN).expect("parses");
+    assert!(
+        s.walls_in_the_way().is_empty(),
+        "{:?}",
+        s.walls_in_the_way()
+    );
+}

@@ -133,3 +133,104 @@ fn bench_latency_refuses_zero_robots_per_agent() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("--robots-per-agent"), "{stderr}");
 }
+
+/// The processes whose parent is `pid`, by their command line.
+fn children_of(pid: u32) -> Vec<(u32, String)> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(child) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let stat = std::fs::read_to_string(format!("/proc/{child}/stat")).unwrap_or_default();
+        // The parent's pid is the second field after the command's parenthesis.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|s| s.parse::<u32>().ok());
+        if ppid == Some(pid) {
+            let cmd = std::fs::read_to_string(format!("/proc/{child}/cmdline"))
+                .unwrap_or_default()
+                .replace('\0', " ");
+            found.push((child, cmd));
+        }
+    }
+    found
+}
+
+/// A process that exists and is not a zombie.
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            s.rsplit_once(')')
+                .and_then(|(_, r)| r.split_whitespace().next().map(str::to_string))
+        })
+        .is_some_and(|state| state != "Z")
+}
+
+/// SIGTERM to sim-world mid-run stops its agent processes too (they used to be
+/// left running, their parent gone).
+#[test]
+fn bench_latency_stopped_by_sigterm_leaves_no_agent_running() {
+    use std::time::{Duration, Instant};
+    let mut bench = Command::new(socioform_tests::binary("sim-world"))
+        .args([
+            "bench-latency",
+            "--robots",
+            "2",
+            "--rate",
+            "10",
+            "--seconds",
+            "60",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start sim-world bench-latency");
+    let pid = bench.id();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let agent = loop {
+        if let Some((child, _)) = children_of(pid)
+            .into_iter()
+            .find(|(_, cmd)| cmd.contains("--ids"))
+        {
+            break child;
+        }
+        assert!(Instant::now() < deadline, "no agent process started");
+        assert!(
+            bench.try_wait().expect("poll").is_none(),
+            "bench-latency ended early"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let killed = Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status()
+        .expect("kill");
+    assert!(killed.success());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(s) = bench.try_wait().expect("poll") {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "bench-latency did not stop on SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(
+        !status.success(),
+        "a stopped benchmark is not a success: {status}"
+    );
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while alive(agent) {
+        if Instant::now() > deadline {
+            let _ = Command::new("kill")
+                .args(["-KILL", &agent.to_string()])
+                .status();
+            panic!("agent process {agent} still running after bench-latency stopped");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
