@@ -29,7 +29,10 @@
 //!   instead (`fov_edge_deg`). The sidestep's and the detour's side and their
 //!   right-hand bias follow the approach, never the heading. And both fade out with
 //!   the approach's speed below `detour_fade_speed`: an approach that slow has a
-//!   direction that turns with every step, and a side chosen by it flips.
+//!   direction that turns with every step, and a side chosen by it flips. The
+//!   consensus term swings too, with the neighbours' errors: the sidestep from a
+//!   robot with another plan takes its approach from this robot's plan and the
+//!   other's intent.
 //!
 //! - **Formations that meet and jam.** Pushes act only at short range, so two
 //!   formations walking into each other meet body to body and lock in a crowd.
@@ -296,19 +299,31 @@ pub fn step(p: &Params, inputs: &Inputs<'_>) -> Output {
             continue;
         }
         let n = rij / dist;
-        // b ≥ ‖r‖ − ‖y‖, so beyond the cut-off plus one step the force is zero.
-        if dist - inflation < robot_cutoff + p.max_step_forward {
-            let eff = rij * ((dist - inflation).max(1e-3) / dist);
-            let y = clamp_norm(other.velocity * p.step_period, p.max_step_forward);
-            let f = robot_force(p, eff, y) * fov_weight(heading, -rij, band);
-            robot_push +=
-                f + turned_push(f, n, consensus - other.velocity, p, p.robot_sidestep_gain);
-        }
         let intent = if finite(other.intent) {
             other.intent
         } else {
             other.velocity
         };
+        // b ≥ ‖r‖ − ‖y‖, so beyond the cut-off plus one step the force is zero.
+        if dist - inflation < robot_cutoff + p.max_step_forward {
+            let eff = rij * ((dist - inflation).max(1e-3) / dist);
+            let y = clamp_norm(other.velocity * p.step_period, p.max_step_forward);
+            let f = robot_force(p, eff, y) * fov_weight(heading, -rij, band);
+            // The sidestep's approach: this robot's plan less the other's intent
+            // (its plan when it is a neighbour, else its perceived velocity). The
+            // consensus term swings with the neighbours' errors and with this
+            // robot's own, weighted by every neighbour (nine in a formation of
+            // ten), so a side taken from it flips as the sidestep itself moves the
+            // robot, and the two answer each other at the control rate. Robots
+            // walking one plan (formation mates) have no planned approach: theirs
+            // stays the consensus term less the other's velocity, blended in below
+            // `detour_fade_speed` (at least 0.01 m/s) of planned approach, so the
+            // source of the side does not switch at once.
+            let planned = rd.velocity - intent;
+            let w = (planned.norm() / p.detour_fade_speed.max(0.01)).min(1.0);
+            let approach = planned * w + (consensus - other.velocity) * (1.0 - w);
+            robot_push += f + turned_push(f, n, approach, p, p.robot_sidestep_gain);
+        }
         robot_push += anticipation(p, -rij, rd.velocity - intent, heading, band);
         let allowed = 0.5 * (dist - inflation - 2.0 * radius - p.safety_margin);
         if allowed < max_disp {

@@ -69,8 +69,10 @@ pub struct Params {
     pub side_bias: f64,
     /// Approach speed (m/s) below which a detour or a sidestep fades out with it: an
     /// approach that slow has no direction worth going around by, and the little
-    /// it has turns with every step. Chosen here: 0.05 m/s, half the formation
-    /// pace.
+    /// it has turns with every step. A sidestep's approach is this robot's plan
+    /// less the other's intent from this speed of it up (0.01 m/s when this is 0),
+    /// and blends into the consensus term less the other's velocity below it.
+    /// Chosen here: 0.05 m/s, half the formation pace.
     pub detour_fade_speed: f64,
 
     /// Anticipation horizon (s): a robot on a course that would bring it within

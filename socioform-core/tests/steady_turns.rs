@@ -6,9 +6,13 @@
 //!   command by little per step (and eq. 6's bare step, which the edge replaces,
 //!   jumps there);
 //! - a detour's side does not depend on the heading;
-//! - a detour fades out with the approach's speed.
+//! - a detour fades out with the approach's speed;
+//! - a sidestep from a robot whose plan differs from this one's takes its side from
+//!   the two plans, not from the consensus term, which swings with the
+//!   neighbours' errors (and with this robot's own, weighted by every neighbour).
 
-use socioform_core::control::{step, Inputs, Output};
+use socioform_core::consensus::NeighbourError;
+use socioform_core::control::{step, Inputs, OtherRobot, Output};
 use socioform_core::geometry::{Pose, Vec2};
 use socioform_core::params::Params;
 use socioform_core::social_force::Obstacle;
@@ -135,5 +139,60 @@ fn a_detour_fades_with_the_approach_speed() {
     // At and above the fade speed it is the whole detour.
     for speed in [p.detour_fade_speed, 0.08] {
         assert!((sideways(&p, speed) - sideways(&unfaded, speed)).abs() < 1e-12);
+    }
+}
+
+#[test]
+fn a_sidestep_between_robots_with_different_plans_does_not_follow_the_consensus_term() {
+    let p = Params::paper();
+    // Walking east at the formation pace toward a robot 0.45 m ahead, a little to
+    // the left, walking west: the two plans meet almost head on, and the side lies
+    // in the soft sign's linear zone.
+    let other = OtherRobot {
+        position: Vec2::new(0.45, 0.03),
+        velocity: Vec2::new(-0.1, 0.0),
+        intent: Vec2::new(-0.1, 0.0),
+        inflation: 0.0,
+    };
+    let push = |neighbour_error: Vec2| {
+        let neighbours = [NeighbourError {
+            weight: 1.0,
+            error: neighbour_error,
+        }];
+        step(
+            &p,
+            &Inputs {
+                pose: Pose::new(0.0, 0.0, 0.0),
+                reference: Reference {
+                    position: Vec2::zeros(),
+                    velocity: Vec2::new(0.1, 0.0),
+                },
+                neighbours: &neighbours,
+                others: &[other],
+                obstacles: &[],
+            },
+        )
+    };
+    // A neighbour's error of ±3 cm sideways moves the consensus term by ±3 cm/s
+    // sideways (the approach it gave would turn by 8°, across the linear zone).
+    let calm = push(Vec2::zeros());
+    assert!(
+        calm.robot_push.norm() > 0.01,
+        "the other robot should push: {:?}",
+        calm.robot_push
+    );
+    for e in [Vec2::new(0.0, 0.03), Vec2::new(0.0, -0.03)] {
+        let swung = push(e);
+        assert!(
+            (swung.consensus - calm.consensus).norm() > 0.02,
+            "the consensus term should move: {:?}",
+            swung.consensus
+        );
+        assert!(
+            (swung.robot_push - calm.robot_push).norm() < 1e-12,
+            "neighbour error {e:?}: push {:?} against {:?}",
+            swung.robot_push,
+            calm.robot_push
+        );
     }
 }
