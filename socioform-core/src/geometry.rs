@@ -82,6 +82,25 @@ pub fn closest_point_on_segment(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
     a + ab * t
 }
 
+/// The shortest distance between segments [p0, p1] and [q0, q1] (0 if they
+/// cross).
+pub fn segments_distance(p0: Vec2, p1: Vec2, q0: Vec2, q1: Vec2) -> f64 {
+    let side = |o: Vec2, a: Vec2, b: Vec2| cross(a - o, b - o);
+    let (d1, d2) = (side(q0, q1, p0), side(q0, q1, p1));
+    let (d3, d4) = (side(p0, p1, q0), side(p0, p1, q1));
+    if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+        return 0.0;
+    }
+    [
+        (p0 - closest_point_on_segment(p0, q0, q1)).norm(),
+        (p1 - closest_point_on_segment(p1, q0, q1)).norm(),
+        (q0 - closest_point_on_segment(q0, p0, p1)).norm(),
+        (q1 - closest_point_on_segment(q1, p0, p1)).norm(),
+    ]
+    .into_iter()
+    .fold(f64::INFINITY, f64::min)
+}
+
 /// `v` scaled to length at most `max`.
 pub fn clamp_norm(v: Vec2, max: f64) -> Vec2 {
     let n = v.norm();
@@ -99,6 +118,28 @@ pub fn is_finite_vec(v: &Vec2) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn segments_distance_is_zero_where_they_cross_and_the_gap_elsewhere() {
+        let v = Vec2::new;
+        // Crossing, and touching at an end.
+        assert_eq!(
+            segments_distance(v(0.0, -1.0), v(0.0, 1.0), v(-1.0, 0.0), v(1.0, 0.0)),
+            0.0
+        );
+        assert_eq!(
+            segments_distance(v(0.0, 0.0), v(0.0, 1.0), v(-1.0, 0.0), v(1.0, 0.0)),
+            0.0
+        );
+        // Parallel, 0.5 apart; and end to end along one line, 1 apart.
+        let d = segments_distance(v(0.0, 0.5), v(2.0, 0.5), v(-1.0, 0.0), v(1.0, 0.0));
+        assert!((d - 0.5).abs() < 1e-12, "{d}");
+        let d = segments_distance(v(2.0, 0.0), v(3.0, 0.0), v(-1.0, 0.0), v(1.0, 0.0));
+        assert!((d - 1.0).abs() < 1e-12, "{d}");
+        // A segment of one point is a point.
+        let d = segments_distance(v(0.0, 2.0), v(0.0, 2.0), v(-1.0, 0.0), v(1.0, 0.0));
+        assert!((d - 2.0).abs() < 1e-12, "{d}");
+    }
 
     #[test]
     fn wrap_angle_stays_in_half_open_interval() {

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::{Camera, Intrinsics};
 use crate::error::{plain_types, shown, ConfigError};
-use crate::geometry::{closest_point_on_segment, rotate, Pose, Vec2};
+use crate::geometry::{rotate, segments_distance, Pose, Vec2};
 use crate::params::{Params, PRESETS};
 use crate::social_force::Obstacle;
 use crate::virtual_structure::{CenterPath, Reference};
@@ -375,6 +375,14 @@ pub struct GroupSpec {
     pub start_time: f64,
 }
 
+impl GroupSpec {
+    /// Where a member at `offset` ends: its reference once the center has
+    /// finished.
+    pub fn goal(&self, offset: Vec2) -> Vec2 {
+        self.path.state(f64::MAX / 4.0).reference(offset).position
+    }
+}
+
 /// A named obstacle of a checked scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ObstacleSpec {
@@ -414,31 +422,28 @@ fn parse_err(origin: &str, message: impl Into<String>) -> ConfigError {
     }
 }
 
-/// No two robots' bodies, and no robot's body and an obstacle, overlap where the
-/// robots start: such a run would count a collision at t = 0, before any robot
-/// moved (touching is allowed).
-fn check_starts_apart(
-    f: &ScenarioFile,
-    params: &Params,
-    obstacles: &[ObstacleSpec],
-) -> Result<(), ConfigError> {
+/// Where bodies placed at `points` (one per robot) would overlap: two of them, or
+/// one and an obstacle (touching is allowed). The first found, in the robots'
+/// order.
+enum Overlap {
+    /// Robots `k` and `j` (< k), `d` apart centre to centre.
+    Robots { k: usize, j: usize, d: f64 },
+    /// Robot `k`, `gap` from the surface of obstacle `id`, a `what`.
+    Obstacle {
+        k: usize,
+        what: &'static str,
+        id: u32,
+        gap: f64,
+    },
+}
+
+fn first_overlap(points: &[Vec2], r: f64, obstacles: &[ObstacleSpec]) -> Option<Overlap> {
     const TOUCH: f64 = 1e-9;
-    let r = params.body_radius;
-    let start = |k: usize| Vec2::new(f.robots[k].start[0], f.robots[k].start[1]);
-    for k in 0..f.robots.len() {
-        for j in 0..k {
-            let d = (start(k) - start(j)).norm();
+    for (k, &at) in points.iter().enumerate() {
+        for (j, &other) in points[..k].iter().enumerate() {
+            let d = (at - other).norm();
             if d < 2.0 * r - TOUCH {
-                return Err(ConfigError::Invalid {
-                    key: format!("robots[{k}].start"),
-                    message: format!(
-                        "robot {} starts {d:.3} m from robot {} (centres), closer than two \
-                         bodies ({:.2} m): they would collide at t = 0",
-                        f.robots[k].id,
-                        f.robots[j].id,
-                        2.0 * r
-                    ),
-                });
+                return Some(Overlap::Robots { k, j, d });
             }
         }
         for o in obstacles {
@@ -448,23 +453,65 @@ fn check_starts_apart(
                 Obstacle::Circle { radius, .. } => ("obstacle", -radius),
                 Obstacle::Wall { .. } => ("wall", 0.0),
             };
-            let gap = o
-                .shape
-                .distance_and_normal(start(k))
-                .map_or(at_core, |(d, _)| d);
+            let gap = o.shape.distance_and_normal(at).map_or(at_core, |(d, _)| d);
             if gap < r - TOUCH {
-                return Err(ConfigError::Invalid {
-                    key: format!("robots[{k}].start"),
-                    message: format!(
-                        "robot {} starts {gap:.3} m from {what} {}'s surface, closer than its \
-                         body's radius ({r:.2} m): it would collide at t = 0",
-                        f.robots[k].id, o.id
-                    ),
+                return Some(Overlap::Obstacle {
+                    k,
+                    what,
+                    id: o.id,
+                    gap,
                 });
             }
         }
     }
-    Ok(())
+    None
+}
+
+/// No two robots' bodies, and no robot's body and an obstacle, overlap where the
+/// robots start: such a run would count a collision at t = 0, before any robot
+/// moved (touching is allowed).
+fn check_starts_apart(
+    f: &ScenarioFile,
+    params: &Params,
+    obstacles: &[ObstacleSpec],
+) -> Result<(), ConfigError> {
+    let r = params.body_radius;
+    let starts: Vec<Vec2> = f
+        .robots
+        .iter()
+        .map(|robot| Vec2::new(robot.start[0], robot.start[1]))
+        .collect();
+    let id = |k: usize| f.robots[k].id;
+    let (k, message) = match first_overlap(&starts, r, obstacles) {
+        None => return Ok(()),
+        Some(Overlap::Robots { k, j, d }) => (
+            k,
+            format!(
+                "robot {} starts {d:.3} m from robot {} (centres), closer than two \
+                 bodies ({:.2} m): they would collide at t = 0",
+                id(k),
+                id(j),
+                2.0 * r
+            ),
+        ),
+        Some(Overlap::Obstacle {
+            k,
+            what,
+            id: o,
+            gap,
+        }) => (
+            k,
+            format!(
+                "robot {} starts {gap:.3} m from {what} {o}'s surface, closer than its \
+                 body's radius ({r:.2} m): it would collide at t = 0",
+                id(k)
+            ),
+        ),
+    };
+    Err(ConfigError::Invalid {
+        key: format!("robots[{k}].start"),
+        message,
+    })
 }
 
 /// No two robots' goals, and no robot's goal and an obstacle, are closer than
@@ -476,54 +523,39 @@ fn check_goals_apart(
     params: &Params,
     obstacles: &[ObstacleSpec],
 ) -> Result<(), ConfigError> {
-    const TOUCH: f64 = 1e-9;
     let r = params.body_radius;
-    let goal = |k: usize| {
-        let spec = &robots[k];
-        let g = &groups[spec.group];
-        g.path.state(f64::MAX / 4.0).reference(spec.offset).position
+    let goals: Vec<Vec2> = robots
+        .iter()
+        .map(|robot| groups[robot.group].goal(robot.offset))
+        .collect();
+    let (k, message) = match first_overlap(&goals, r, obstacles) {
+        None => return Ok(()),
+        Some(Overlap::Robots { k, j, d }) => (
+            k,
+            format!(
+                "robot {}'s goal ({:.2}, {:.2}) is {d:.3} m from robot {}'s goal \
+                 (centres), closer than two bodies ({:.2} m): they cannot both reach \
+                 them",
+                robots[k].id,
+                goals[k].x,
+                goals[k].y,
+                robots[j].id,
+                2.0 * r
+            ),
+        ),
+        Some(Overlap::Obstacle { k, what, id, gap }) => (
+            k,
+            format!(
+                "robot {}'s goal ({:.2}, {:.2}) is {gap:.3} m from {what} {id}'s \
+                 surface, closer than its body's radius ({r:.2} m): it cannot reach it",
+                robots[k].id, goals[k].x, goals[k].y
+            ),
+        ),
     };
-    let goals: Vec<Vec2> = (0..robots.len()).map(goal).collect();
-    let key = |k: usize| format!("groups[{}]", robots[k].group);
-    for k in 0..robots.len() {
-        let at = goals[k];
-        for j in 0..k {
-            let d = (at - goals[j]).norm();
-            if d < 2.0 * r - TOUCH {
-                return Err(ConfigError::Invalid {
-                    key: key(k),
-                    message: format!(
-                        "robot {}'s goal ({:.2}, {:.2}) is {d:.3} m from robot {}'s goal \
-                         (centres), closer than two bodies ({:.2} m): they cannot both reach \
-                         them",
-                        robots[k].id,
-                        at.x,
-                        at.y,
-                        robots[j].id,
-                        2.0 * r
-                    ),
-                });
-            }
-        }
-        for o in obstacles {
-            let (what, at_core) = match o.shape {
-                Obstacle::Circle { radius, .. } => ("obstacle", -radius),
-                Obstacle::Wall { .. } => ("wall", 0.0),
-            };
-            let gap = o.shape.distance_and_normal(at).map_or(at_core, |(d, _)| d);
-            if gap < r - TOUCH {
-                return Err(ConfigError::Invalid {
-                    key: key(k),
-                    message: format!(
-                        "robot {}'s goal ({:.2}, {:.2}) is {gap:.3} m from {what} {}'s \
-                         surface, closer than its body's radius ({r:.2} m): it cannot reach it",
-                        robots[k].id, at.x, at.y, o.id
-                    ),
-                });
-            }
-        }
-    }
-    Ok(())
+    Err(ConfigError::Invalid {
+        key: format!("groups[{}]", robots[k].group),
+        message,
+    })
 }
 
 /// A group whose robots' references come within a body's radius of a wall: those
@@ -553,24 +585,6 @@ impl std::fmt::Display for WallInTheWay {
             self.first_s
         )
     }
-}
-
-/// The shortest distance between segments `p0p1` and `q0q1` (0 if they cross).
-fn segments_distance(p0: Vec2, p1: Vec2, q0: Vec2, q1: Vec2) -> f64 {
-    let cross = |o: Vec2, a: Vec2, b: Vec2| (a - o).perp(&(b - o));
-    let (d1, d2) = (cross(q0, q1, p0), cross(q0, q1, p1));
-    let (d3, d4) = (cross(p0, p1, q0), cross(p0, p1, q1));
-    if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
-        return 0.0;
-    }
-    [
-        (p0 - closest_point_on_segment(p0, q0, q1)).norm(),
-        (p1 - closest_point_on_segment(p1, q0, q1)).norm(),
-        (q0 - closest_point_on_segment(q0, p0, p1)).norm(),
-        (q1 - closest_point_on_segment(q1, p0, p1)).norm(),
-    ]
-    .into_iter()
-    .fold(f64::INFINITY, f64::min)
 }
 
 fn check_finite(key: String, v: f64) -> Result<(), ConfigError> {
@@ -989,8 +1003,7 @@ impl Scenario {
     /// The goal of robot `index`: its reference once its center has finished.
     pub fn goal(&self, index: usize) -> Vec2 {
         let r = &self.robots[index];
-        let g = &self.groups[r.group];
-        g.path.state(f64::MAX / 4.0).reference(r.offset).position
+        self.groups[r.group].goal(r.offset)
     }
 
     /// When every virtual center has finished its path (s).

@@ -148,16 +148,21 @@ fn no_shipped_scenario_sends_a_reference_into_a_wall() {
     }
 }
 
-#[test]
-fn hall_100_no_overlap_and_95_percent_reach_their_goals() {
-    let r = run(scenario("hall-100"));
+/// A hall of 100 robots: no body overlaps, and at least 95 % reach their goals.
+fn assert_hall_gets_through(name: &str) {
+    let r = run(scenario(name));
     assert_eq!(r.report.robots_count, 100);
     assert_no_overlap(&r);
     assert!(
         r.report.reached_fraction >= 0.95,
-        "reached {}",
+        "{name}: reached {}",
         r.report.reached_fraction
     );
+}
+
+#[test]
+fn hall_100_no_overlap_and_95_percent_reach_their_goals() {
+    assert_hall_gets_through("hall-100");
 }
 
 /// Four formations walk north through the six east/west formations of the hall:
@@ -165,14 +170,7 @@ fn hall_100_no_overlap_and_95_percent_reach_their_goals() {
 /// goals lay past the north wall, and they stood in the top lane's way).
 #[test]
 fn hall_crossing_100_no_overlap_and_95_percent_reach_their_goals() {
-    let r = run(scenario("hall-crossing-100"));
-    assert_eq!(r.report.robots_count, 100);
-    assert_no_overlap(&r);
-    assert!(
-        r.report.reached_fraction >= 0.95,
-        "reached {}",
-        r.report.reached_fraction
-    );
+    assert_hall_gets_through("hall-crossing-100");
 }
 
 const LONE_ROBOT: &str = r#"
