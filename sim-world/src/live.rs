@@ -8,7 +8,9 @@
 //! start of step k the simulator publishes the clock, the poses (or the camera
 //! frame) and then the truth of instant t_k, through publishers declared once;
 //! the agents answer with commands stamped `answers = t_k`; the simulator waits
-//! for those answers within the step's wall time (it never waits longer), then
+//! for those answers within the step's wall time, and past it up to
+//! `answer_wait` for the robots that answered the instant before (a lab too slow
+//! for the time scale slows the clock rather than act on older commands), then
 //! walks every robot for dt with its newest command. A robot whose newest command
 //! is older than `cmd_timeout` stands, as its own safety layer would.
 
@@ -46,6 +48,14 @@ pub struct LiveOptions {
     pub wait_for_lab: f64,
     /// A robot with no command newer than this stands (simulated s).
     pub cmd_timeout: f64,
+    /// How long a step waits past its pace for the commands of the robots whose
+    /// newest command answers the instant before (wall s): a lab that cannot answer
+    /// within the pace of a high time scale slows the clock instead of walking its
+    /// robots on the older commands, which would put a delay in the control loop
+    /// that a run at real time does not have. A robot that did not answer the
+    /// instant before (its agent gone, paused, cut off) is not waited for, so a
+    /// lost agent costs one such wait at most. 0 keeps the pace whatever comes.
+    pub answer_wait: f64,
     /// "truth" (poses from ground truth) or "vision" (poses come from vlm-server).
     pub localization: String,
     pub plot: bool,
@@ -229,6 +239,7 @@ pub async fn run_live(
     };
     let dt = world.scenario.dt;
     let pace = Duration::from_secs_f64(dt / opts.time_scale);
+    let answer_wait = pace.max(Duration::from_secs_f64(opts.answer_wait.max(0.0)));
     let steps = (world.scenario.duration / dt).ceil() as u64;
     let sample_every = ((world.scenario.sample_period / dt).round() as u64).max(1);
     let paths_end = world.scenario.paths_end();
@@ -314,27 +325,42 @@ pub async fn run_live(
             vision.as_mut(),
         )
         .await?;
-        // Wait for the answers to this instant, within the step's wall time.
+        // Wait for the answers to this instant, within the step's wall time, and
+        // past it (up to `answer_wait`) while a robot that answered the instant
+        // before has not answered this one.
+        let late_deadline = started + answer_wait;
+        let mut waited_past_pace = false;
         loop {
-            let all = inbox
+            let (all, expected) = inbox
                 .lock()
                 .map(|g| {
-                    ids.iter()
-                        .all(|id| g.cmds.get(id).is_some_and(|c| c.answers >= t - 1e-9))
+                    let answered = |id: &u32, since: f64| {
+                        g.cmds.get(id).is_some_and(|c| c.answers >= since - 1e-9)
+                    };
+                    (
+                        ids.iter().all(|id| answered(id, t)),
+                        ids.iter()
+                            .all(|id| answered(id, t) || !answered(id, t - dt)),
+                    )
                 })
-                .unwrap_or(false);
+                .unwrap_or((false, true));
             if all {
                 break;
             }
             let now = Instant::now();
-            if now >= deadline {
+            let until = if expected { deadline } else { late_deadline };
+            if now >= until {
                 break;
             }
+            waited_past_pace |= now >= deadline;
             tokio::select! {
                 _ = arrived.notified() => {}
-                _ = tokio::time::sleep(deadline - now) => {}
+                _ = tokio::time::sleep(until - now) => {}
                 _ = &mut shutdown => { interrupted = true; break; }
             }
+        }
+        if waited_past_pace {
+            pace_log.waited();
         }
         if interrupted {
             break;
@@ -356,6 +382,16 @@ pub async fn run_live(
                 })
                 .collect()
         };
+        pace_log.late(
+            inbox
+                .lock()
+                .map(|g| {
+                    ids.iter()
+                        .filter(|id| g.cmds.get(id).is_none_or(|c| c.answers < t - 1e-9))
+                        .count()
+                })
+                .unwrap_or(ids.len()),
+        );
         world.step_commanded(dt, &commands);
         step += 1;
         let sample = step % sample_every == 0;
@@ -405,6 +441,7 @@ pub async fn run_live(
     recording.finish().await?;
     let mut report = recorder.report(&world, "live", &opts.localization);
     report.vision = vision.as_ref().map(|v| v.score());
+    report.pace = Some(pace_log.pace(world.t, answer_wait));
     write_json_atomic(
         &opts.out.join("report.json"),
         &crate::drops::with_dropped(&report, &bus.drops.snapshot())?,
@@ -426,6 +463,12 @@ struct PaceLog {
     requested: f64,
     start: (Instant, f64),
     window: (Instant, f64),
+    /// Steps that waited past their pace for the lab's answers, in all and in
+    /// the window.
+    waits: (u64, u64),
+    steps: u64,
+    /// Robot-steps walked on a command that does not answer the instant walked.
+    late: u64,
 }
 
 impl PaceLog {
@@ -440,6 +483,41 @@ impl PaceLog {
             requested,
             start: (now, t),
             window: (now, t),
+            waits: (0, 0),
+            steps: 0,
+            late: 0,
+        }
+    }
+
+    /// One step walked, `late` of its robots on a command older than its instant.
+    fn late(&mut self, late: usize) {
+        self.steps += 1;
+        self.late += late as u64;
+    }
+
+    fn pace(&self, t: f64, answer_wait: Duration) -> crate::metrics::Pace {
+        let kept = Self::achieved(self.start, t);
+        crate::metrics::Pace {
+            requested_time_scale: self.requested,
+            kept_time_scale: if kept.is_finite() { kept } else { 0.0 },
+            answer_wait_s: answer_wait.as_secs_f64(),
+            steps: self.steps,
+            steps_waited_past_pace: self.waits.0,
+            late_commands: self.late,
+        }
+    }
+
+    fn waited(&mut self) {
+        self.waits.0 += 1;
+        self.waits.1 += 1;
+    }
+
+    /// Why a run fell behind, where the lab's answers held it.
+    fn held(waits: u64) -> String {
+        if waits == 0 {
+            String::new()
+        } else {
+            format!("; {waits} steps waited past the pace for the lab's answers (--answer-wait)")
         }
     }
 
@@ -460,20 +538,23 @@ impl PaceLog {
         let achieved = Self::achieved(self.window, t);
         if achieved < Self::SHARE * self.requested {
             tracing::warn!(
-                "behind the pace: {achieved:.2}× real time over the last {:.0} s, against the requested {}×",
+                "behind the pace: {achieved:.2}× real time over the last {:.0} s, against the requested {}×{}",
                 Self::EVERY.as_secs_f64(),
-                self.requested
+                self.requested,
+                Self::held(self.waits.1)
             );
         }
         self.window = (Instant::now(), t);
+        self.waits.1 = 0;
     }
 
     fn finish(&self, t: f64) {
         let achieved = Self::achieved(self.start, t);
         if achieved < Self::SHARE * self.requested {
             tracing::warn!(
-                "the run kept {achieved:.2}× real time, behind the requested {}×",
-                self.requested
+                "the run kept {achieved:.2}× real time, behind the requested {}×{}",
+                self.requested,
+                Self::held(self.waits.0)
             );
         } else {
             tracing::info!("the run kept the requested {}× real time", self.requested);

@@ -81,6 +81,13 @@ enum Command {
             default_value_t = 0.5
         )]
         cmd_timeout: f64,
+        /// Live: wall seconds a step waits past its pace for the commands of the robots
+        /// that answered the instant before [default: one step at real time, the
+        /// scenario's dt], so that a lab too slow for the time scale slows the clock
+        /// instead of walking its robots on older commands; 0 keeps the pace whatever
+        /// comes
+        #[arg(long, allow_negative_numbers = true, requires = "live")]
+        answer_wait: Option<f64>,
         /// Live: seed of the pose noise
         #[arg(long, requires = "live", default_value_t = 1)]
         seed: u64,
@@ -261,6 +268,7 @@ fn main() -> ExitCode {
             pose_noise_deg,
             wait_for_lab,
             cmd_timeout,
+            answer_wait,
             seed,
             allow_unseen,
             pose_outage,
@@ -278,6 +286,7 @@ fn main() -> ExitCode {
                 (lim::POSE_NOISE_DEG, pose_noise_deg),
                 (lim::WAIT_FOR_LAB, wait_for_lab),
                 (lim::CMD_TIMEOUT, cmd_timeout),
+                (lim::ANSWER_WAIT, answer_wait.unwrap_or(0.0)),
             ];
             for (limit, v) in checks {
                 if let Err(e) = limit.check(v) {
@@ -309,6 +318,7 @@ fn main() -> ExitCode {
                 pose_noise_deg,
                 wait_for_lab,
                 cmd_timeout,
+                answer_wait: answer_wait.unwrap_or(s.dt),
                 localization,
                 plot: !no_plot,
                 seed,

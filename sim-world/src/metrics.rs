@@ -110,6 +110,30 @@ pub struct Report {
     /// With vision localization: vlm-server's error against the ground truth.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vision: Option<crate::vision::VisionScore>,
+    /// In a live run: the time scale asked for and kept, and how the lab's answers
+    /// held it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace: Option<Pace>,
+}
+
+/// A live run's pace (sim-world's `--time-scale` and `--answer-wait`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pace {
+    /// The time scale asked for (simulated seconds per wall second).
+    pub requested_time_scale: f64,
+    /// The time scale the run kept, from the clock's start to the run's end.
+    pub kept_time_scale: f64,
+    /// How long a step could wait past its pace for the answers of the robots
+    /// that answered the instant before (wall s).
+    pub answer_wait_s: f64,
+    /// Steps run.
+    pub steps: u64,
+    /// Steps that waited past their pace for those answers.
+    pub steps_waited_past_pace: u64,
+    /// Robot-steps walked on a command that does not answer the instant walked
+    /// (an older one, or none): a delay in the control loop, which a lab that keeps
+    /// up has not.
+    pub late_commands: u64,
 }
 
 /// Collects the metrics of one run.
@@ -422,6 +446,7 @@ impl Recorder {
             groups,
             params: s.params.clone(),
             vision: None,
+            pace: None,
         }
     }
 }

@@ -58,6 +58,14 @@ pub const CMD_TIMEOUT: Limit = Limit {
     hi: 60.0,
 };
 
+/// Wall seconds a live step waits for the answers of robots that answered the
+/// instant before.
+pub const ANSWER_WAIT: Limit = Limit {
+    flag: "--answer-wait",
+    lo: 0.0,
+    hi: 60.0,
+};
+
 /// How long sim-world's live run waits by default for every agent to report ready
 /// (a reference and a pose of its own) before it starts the clock anyway (wall
 /// seconds; its `--wait-for-lab`).

@@ -227,9 +227,36 @@ async fn a_killed_agent_disappears_within_a_second_and_rejoins_when_restarted() 
 /// Runs `lab up` on the paper scenario at time scale 4 with `extra` flags; its
 /// output directory, once the run has succeeded and met the paper acceptance.
 fn lab_up_paper(tag: &str, extra: &[&str]) -> std::path::PathBuf {
+    let out = lab_up_paper_at(tag, "4", extra);
+    let report = read_report(&out);
+    assert_paper_acceptance(&report);
+    // Every agent answered the gathering instant before sim-world's wait ran out:
+    // a lab that starts only because the wait ended (its robots still waiting or
+    // blind) can meet the acceptance all the same, a minute late.
+    let log = std::fs::read_to_string(out.join("lab.log")).expect("lab.log");
+    assert!(
+        log.lines()
+            .any(|l| l.starts_with("sim-world ")
+                && l.contains("every agent is ready; the clock starts")),
+        "sim-world started without every agent ready: see {}",
+        out.join("lab.log").display()
+    );
+    out
+}
+
+fn read_report(out: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(out.join("report.json")).expect("report");
+    let report: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert_eq!(report["mode"], "live");
+    report
+}
+
+/// Runs `lab up` on the paper scenario at time scale `k` with `extra` flags; its
+/// output directory, once lab has succeeded.
+fn lab_up_paper_at(tag: &str, k: &str, extra: &[&str]) -> std::path::PathBuf {
     let out = scratch(tag);
     let status = std::process::Command::new(binary("lab"))
-        .args(["up", "--time-scale", "4"])
+        .args(["up", "--time-scale", k])
         .args(extra)
         .arg("--scenario")
         .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
@@ -247,22 +274,56 @@ fn lab_up_paper(tag: &str, extra: &[&str]) -> std::path::PathBuf {
         "lab up failed: {status}; see {}",
         out.display()
     );
-    let text = std::fs::read_to_string(out.join("report.json")).expect("report");
-    let report: serde_json::Value = serde_json::from_str(&text).expect("json");
-    assert_eq!(report["mode"], "live");
-    assert_paper_acceptance(&report);
-    // Every agent answered the gathering instant before sim-world's wait ran out:
-    // a lab that starts only because the wait ended (its robots still waiting or
-    // blind) can meet the acceptance all the same, a minute late.
-    let log = std::fs::read_to_string(out.join("lab.log")).expect("lab.log");
-    assert!(
-        log.lines()
-            .any(|l| l.starts_with("sim-world ")
-                && l.contains("every agent is ready; the clock starts")),
-        "sim-world started without every agent ready: see {}",
-        out.join("lab.log").display()
-    );
     out
+}
+
+/// The report's `pace`: (steps, steps that waited past their pace, robot-steps
+/// walked on a late command).
+fn pace(report: &serde_json::Value) -> (u64, u64, u64) {
+    let p = &report["pace"];
+    let n = |k: &str| p[k].as_u64().unwrap_or_else(|| panic!("no pace.{k}: {p}"));
+    (n("steps"), n("steps_waited_past_pace"), n("late_commands"))
+}
+
+/// A lab asked for a time scale it cannot keep (1000×: a step's pace, 0.1 ms, is
+/// shorter than any answer over Zenoh takes) slows the clock to wait for the
+/// answers, as a run at real time gets them, instead of walking its robots on
+/// older commands: (nearly) no robot-step walks a late command, and the run meets
+/// the paper acceptance. With `--answer-wait 0` the same lab keeps the pace and
+/// most robot-steps walk a late command (or none): what the wait is there for.
+#[test]
+fn a_lab_too_slow_for_its_time_scale_slows_the_clock_instead_of_acting_late() {
+    let out = lab_up_paper_at("lab-up-1000x", "1000", &["--localization", "truth"]);
+    let report = read_report(&out);
+    assert_paper_acceptance(&report);
+    let (steps, waited, late) = pace(&report);
+    println!("waiting: {}", report["pace"]);
+    let robot_steps = 4 * steps;
+    assert!(steps >= 700, "{steps} steps");
+    assert!(waited > 0, "no step waited: {}", report["pace"]);
+    // A command answers its instant unless it took longer than one real-time step
+    // (0.1 s wall): a pause of the machine, not the lab. One in a hundred allowed.
+    assert!(
+        late * 100 <= robot_steps,
+        "{late} of {robot_steps} robot-steps on a late command: {}",
+        report["pace"]
+    );
+
+    let out = lab_up_paper_at(
+        "lab-up-1000x-no-wait",
+        "1000",
+        &["--localization", "truth", "--answer-wait", "0"],
+    );
+    let report = read_report(&out);
+    let (steps, waited, late) = pace(&report);
+    println!("not waiting: {}", report["pace"]);
+    assert_eq!(waited, 0, "{}", report["pace"]);
+    assert!(
+        late * 2 >= 4 * steps,
+        "only {late} of {} robot-steps on a late command at 1000× without the wait: {}",
+        4 * steps,
+        report["pace"]
+    );
 }
 
 /// `lab up --robots-per-agent 2` hosts the four robots in two agent processes

@@ -202,15 +202,16 @@ fn a_live_run_rescores_to_its_own_report() {
     let mut lab = LiveLab::start("paper-fig10", 4.0, &[1, 2, 3, 4], "rec-live");
     let mut live = lab.wait_report(Duration::from_secs(400));
     assert_eq!(live["mode"], "live");
-    // What sim-world dropped on the wire is its accounting of the run, not a metric
-    // of the robots' motion, and a recording holds only what decoded: every other
-    // field must come back exactly.
-    assert!(
-        live.as_object_mut()
-            .and_then(|o| o.remove("dropped"))
-            .is_some(),
-        "a live report carries its drop accounting"
-    );
+    // What sim-world dropped on the wire and the pace the run kept are its
+    // accounting of the run, not metrics of the robots' motion, and a recording
+    // holds only what decoded, by simulated time: every other field must come back
+    // exactly.
+    for field in ["dropped", "pace"] {
+        assert!(
+            live.as_object_mut().and_then(|o| o.remove(field)).is_some(),
+            "a live report carries its {field}"
+        );
+    }
     let again = lab.out.join("scored");
     score(&lab.out.join("recording.mcap"), &again);
     let scored = report(&again.join("report.json"));

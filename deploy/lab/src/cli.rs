@@ -136,6 +136,13 @@ pub struct UpArgs {
     /// start (--allow-unseen) never reports ready [default: sim-world's, 60]
     #[arg(long, value_name = "S", value_parser = wait_seconds)]
     pub wait_for_lab: Option<f64>,
+
+    /// Wall seconds a step of sim-world waits past its pace for the commands of the
+    /// robots that answered the instant before, so that a lab too slow for the time
+    /// scale slows the clock instead of walking its robots on older commands; 0
+    /// keeps the pace whatever comes [default: sim-world's, one step at real time]
+    #[arg(long, value_name = "S", value_parser = answer_wait_seconds)]
+    pub answer_wait: Option<f64>,
 }
 
 /// `KEY:VALUE` with a key of plain characters; the value is for Zenoh to judge.
@@ -174,6 +181,10 @@ fn pose_noise_m(s: &str) -> Result<f64, String> {
 
 fn wait_seconds(s: &str) -> Result<f64, String> {
     ranged(s, socioform_core::run_limits::WAIT_FOR_LAB)
+}
+
+fn answer_wait_seconds(s: &str) -> Result<f64, String> {
+    ranged(s, socioform_core::run_limits::ANSWER_WAIT)
 }
 
 /// A Zenoh key prefix: non-empty chunks of plain characters separated by `/`.
@@ -260,11 +271,12 @@ mod tests {
     /// naming the range.
     #[test]
     fn sim_worlds_ranges_are_lab_s() {
-        use socioform_core::run_limits::{POSE_NOISE_M, TIME_SCALE, WAIT_FOR_LAB};
+        use socioform_core::run_limits::{ANSWER_WAIT, POSE_NOISE_M, TIME_SCALE, WAIT_FOR_LAB};
         for (limit, flag) in [
             (TIME_SCALE, "--time-scale"),
             (POSE_NOISE_M, "--pose-noise-m"),
             (WAIT_FOR_LAB, "--wait-for-lab"),
+            (ANSWER_WAIT, "--answer-wait"),
         ] {
             assert_eq!(limit.flag, flag);
             for end in [limit.lo, limit.hi] {

@@ -195,6 +195,9 @@ pub fn processes(
     if let Some(s) = up.wait_for_lab {
         sim.extend(["--wait-for-lab".into(), num(s).into()]);
     }
+    if let Some(s) = up.answer_wait {
+        sim.extend(["--answer-wait".into(), num(s).into()]);
+    }
     zenoh_peer(&mut sim, 0);
     let mut specs = vec![ProcSpec::new(SIM_WORLD, &bins.sim_world, sim)];
 
@@ -394,23 +397,33 @@ mod tests {
     #[test]
     fn wait_for_lab_is_passed_to_sim_world_when_given() {
         // The value that follows the flag in sim-world's arguments, if it is there.
-        let passed = |extra: &[&str]| {
-            let mut a = vec!["--localization", "truth"];
-            a.extend_from_slice(extra);
-            let spec = &processes(&up(&a), &bins(false), &[1], 1, &[7447, 7448, 7449])[0];
-            let v: Vec<String> = spec
-                .args
-                .iter()
-                .map(|a| a.to_string_lossy().into_owned())
-                .collect();
-            v.iter()
-                .position(|a| a == "--wait-for-lab")
-                .map(|i| v[i + 1].clone())
-        };
+        let passed = |extra: &[&str]| passed_to_sim_world(extra, "--wait-for-lab");
         assert_eq!(passed(&["--wait-for-lab", "5"]).as_deref(), Some("5"));
         assert_eq!(passed(&["--wait-for-lab", "0.5"]).as_deref(), Some("0.5"));
         assert_eq!(passed(&["--wait-for-lab=-0"]).as_deref(), Some("0"));
         assert_eq!(passed(&[]), None);
+    }
+
+    #[test]
+    fn answer_wait_is_passed_to_sim_world_when_given() {
+        let passed = |extra: &[&str]| passed_to_sim_world(extra, "--answer-wait");
+        assert_eq!(passed(&["--answer-wait", "0"]).as_deref(), Some("0"));
+        assert_eq!(passed(&["--answer-wait", "0.25"]).as_deref(), Some("0.25"));
+        assert_eq!(passed(&[]), None);
+    }
+
+    /// The value that follows `flag` in the sim-world arguments lab gives for
+    /// `extra`, if it is there.
+    fn passed_to_sim_world(extra: &[&str], flag: &str) -> Option<String> {
+        let mut a = vec!["--localization", "truth"];
+        a.extend_from_slice(extra);
+        let spec = &processes(&up(&a), &bins(false), &[1], 1, &[7447, 7448, 7449])[0];
+        let v: Vec<String> = spec
+            .args
+            .iter()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect();
+        v.iter().position(|a| a == flag).map(|i| v[i + 1].clone())
     }
 
     fn args(spec: &ProcSpec) -> String {

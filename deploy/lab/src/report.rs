@@ -165,8 +165,32 @@ pub fn summarize(v: &Value) -> Result<Vec<String>, String> {
             ));
         }
     }
+    lines.extend(pace_line(v));
     lines.extend(vision_lines(v));
     Ok(lines)
+}
+
+/// A live run's pace (the report's `pace`): the time scale kept against the one
+/// asked for, the steps that waited for the lab's answers, and the robot-steps
+/// walked on an older command than their instant's.
+fn pace_line(v: &Value) -> Option<String> {
+    let p = v.get("pace").filter(|x| x.is_object())?;
+    let kept = num(p, "/kept_time_scale")?;
+    let requested = num(p, "/requested_time_scale")?;
+    let count = |k: &str| p.get(k).and_then(Value::as_u64).unwrap_or(0);
+    let mut line = format!("pace: kept {kept:.2}× real time of the requested {requested}×");
+    let waited = count("steps_waited_past_pace");
+    if waited > 0 {
+        line.push_str(&format!(
+            "; {waited} of {} steps waited for the lab's answers",
+            count("steps")
+        ));
+    }
+    line.push_str(&format!(
+        "; robot-steps on a late command {}",
+        count("late_commands")
+    ));
+    Some(line)
 }
 
 /// A vision run's score (the report's `vision`), the robots out of the camera's
@@ -283,6 +307,28 @@ mod tests {
                  formation \"formation\" final RMS 0.000 m"
                     .to_string()
             ])
+        );
+    }
+
+    #[test]
+    fn a_live_run_says_the_pace_it_kept() {
+        let mut v = fig10();
+        v["pace"] = json!({
+            "requested_time_scale": 4.0, "kept_time_scale": 3.316, "answer_wait_s": 0.1,
+            "steps": 759, "steps_waited_past_pace": 650, "late_commands": 0
+        });
+        let lines = summarize(&v).expect("summary");
+        assert_eq!(
+            lines[1],
+            "pace: kept 3.32× real time of the requested 4×; 650 of 759 steps waited for \
+             the lab's answers; robot-steps on a late command 0"
+        );
+        v["pace"]["steps_waited_past_pace"] = json!(0);
+        v["pace"]["late_commands"] = json!(12);
+        let lines = summarize(&v).expect("summary");
+        assert_eq!(
+            lines[1],
+            "pace: kept 3.32× real time of the requested 4×; robot-steps on a late command 12"
         );
     }
 
