@@ -9,7 +9,7 @@
 //! frame) and then the truth of instant t_k, through publishers declared once;
 //! the agents answer with commands stamped `answers = t_k`; the simulator waits
 //! for those answers within the step's wall time, and past it up to
-//! `answer_wait` for the robots that answered the instant before (a lab too slow
+//! `answer_wait` for the robots that answer in time (a lab too slow
 //! for the time scale slows the clock rather than act on older commands), then
 //! walks every robot for dt with its newest command. A robot whose newest command
 //! is older than `cmd_timeout` stands, as its own safety layer would.
@@ -49,12 +49,12 @@ pub struct LiveOptions {
     /// A robot with no command newer than this stands (simulated s).
     pub cmd_timeout: f64,
     /// How long a step waits past its pace for the commands of the robots whose
-    /// newest command answers the instant before (wall s): a lab that cannot answer
+    /// answer is due and came in time the last time it was (wall s): a lab that cannot answer
     /// within the pace of a high time scale slows the clock instead of walking its
     /// robots on the older commands, which would put a delay in the control loop
     /// that a run at real time does not have. A robot that did not answer the
-    /// instant before (its agent gone, paused, cut off) is not waited for, so a
-    /// lost agent costs one such wait at most. 0 keeps the pace whatever comes.
+    /// due instant in time (its agent gone, paused, cut off, its answers slower
+    /// than this) is not waited for, so a robot lost costs one such wait each time. 0 keeps the pace whatever comes.
     pub answer_wait: f64,
     /// "truth" (poses from ground truth) or "vision" (poses come from vlm-server).
     pub localization: String,
@@ -77,6 +77,20 @@ struct Inbox {
     /// command batch: the per-robot copy of that command, or of an older one,
     /// which the agent puts after its batch, brings nothing new.
     batched: HashMap<u32, f64>,
+    /// Per robot, the interval between the instants its last two commands answer:
+    /// its agent's rhythm (every instant, or every few when it decides at a lower
+    /// rate than the simulation steps).
+    gaps: HashMap<u32, f64>,
+}
+
+/// Whether a robot's answer to instant `t` is due: its newest command answers
+/// the instant one of its own intervals (`gap`, the last seen between two of its
+/// answers; one step `dt` when not known yet) before `t`. A robot that missed that
+/// instant, or whose agent answers only every few instants and not this one, is
+/// not due.
+fn due(newest: f64, gap: Option<f64>, t: f64, dt: f64) -> bool {
+    let gap = gap.unwrap_or(dt).max(dt);
+    (t - (newest + gap)).abs() <= 0.5 * dt
 }
 
 /// Where a command was heard: on its robot's own key or in an agent's batch.
@@ -134,6 +148,12 @@ impl CmdTaker {
             if g.cmds.get(&m.id).is_none_or(|old| m.answers >= old.answers) {
                 if source == CmdSource::Batch {
                     g.batched.insert(m.id, m.answers);
+                }
+                if let Some(old) = g.cmds.get(&m.id) {
+                    if m.answers > old.answers + 1e-9 {
+                        let gap = m.answers - old.answers;
+                        g.gaps.insert(m.id, gap);
+                    }
                 }
                 g.cmds.insert(m.id, m);
             } else {
@@ -309,6 +329,11 @@ pub async fn run_live(
     keep(&world, &mut samples);
     csv.sample(&world)?;
     let mut pace_log = PaceLog::new(opts.time_scale, world.t);
+    // Per robot (in `ids`' order): whether it answered its last due instant in
+    // time; only such robots are waited for past the pace, so one whose answers
+    // come later than `answer_wait` (a slow link, a stalled agent) is not waited
+    // for at every step in vain.
+    let mut on_time = vec![true; ids.len()];
     let mut step = 0u64;
     while !interrupted && step < steps {
         let started = Instant::now();
@@ -326,21 +351,25 @@ pub async fn run_live(
         )
         .await?;
         // Wait for the answers to this instant, within the step's wall time, and
-        // past it (up to `answer_wait`) while a robot that answered the instant
-        // before has not answered this one.
+        // past it (up to `answer_wait`) while a robot whose answer is due, and who
+        // answered its last due instant in time, has not answered.
         let late_deadline = started + answer_wait;
         let mut waited_past_pace = false;
         loop {
             let (all, expected) = inbox
                 .lock()
                 .map(|g| {
-                    let answered = |id: &u32, since: f64| {
-                        g.cmds.get(id).is_some_and(|c| c.answers >= since - 1e-9)
+                    let answered = |id: &u32| g.cmds.get(id).is_some_and(|c| c.answers >= t - 1e-9);
+                    let awaited = |k: usize, id: &u32| {
+                        on_time[k]
+                            && !answered(id)
+                            && g.cmds
+                                .get(id)
+                                .is_some_and(|c| due(c.answers, g.gaps.get(id).copied(), t, dt))
                     };
                     (
-                        ids.iter().all(|id| answered(id, t)),
-                        ids.iter()
-                            .all(|id| answered(id, t) || !answered(id, t - dt)),
+                        ids.iter().all(answered),
+                        !ids.iter().enumerate().any(|(k, id)| awaited(k, id)),
                     )
                 })
                 .unwrap_or((false, true));
@@ -352,12 +381,12 @@ pub async fn run_live(
             if now >= until {
                 break;
             }
-            waited_past_pace |= now >= deadline;
             tokio::select! {
                 _ = arrived.notified() => {}
                 _ = tokio::time::sleep(until - now) => {}
                 _ = &mut shutdown => { interrupted = true; break; }
             }
+            waited_past_pace |= until > deadline && Instant::now() > deadline;
         }
         if waited_past_pace {
             pace_log.waited();
@@ -365,33 +394,40 @@ pub async fn run_live(
         if interrupted {
             break;
         }
-        let commands: Vec<StepCommand> = {
+        // The commands walked, and which robots answered in time, under one lock.
+        let (commands, late): (Vec<StepCommand>, usize) = {
             let g = inbox
                 .lock()
                 .map_err(|_| anyhow::anyhow!("inbox poisoned"))?;
-            ids.iter()
-                .map(|id| match g.cmds.get(id) {
-                    Some(c) if t - c.answers <= opts.cmd_timeout => StepCommand {
-                        step_x: c.step_x,
-                        step_y: c.step_y,
-                        step_theta: c.step_theta,
-                        period: c.period,
+            let mut late = 0;
+            let commands = ids
+                .iter()
+                .enumerate()
+                .map(|(k, id)| {
+                    let cmd = g.cmds.get(id);
+                    if cmd.is_some_and(|c| c.answers >= t - 1e-9) {
+                        on_time[k] = true;
+                    } else {
+                        late += 1;
+                        if cmd.is_some_and(|c| due(c.answers, g.gaps.get(id).copied(), t, dt)) {
+                            on_time[k] = false;
+                        }
                     }
-                    .saturated(&params),
-                    _ => StepCommand::stand(params.step_period),
+                    match cmd {
+                        Some(c) if t - c.answers <= opts.cmd_timeout => StepCommand {
+                            step_x: c.step_x,
+                            step_y: c.step_y,
+                            step_theta: c.step_theta,
+                            period: c.period,
+                        }
+                        .saturated(&params),
+                        _ => StepCommand::stand(params.step_period),
+                    }
                 })
-                .collect()
+                .collect();
+            (commands, late)
         };
-        pace_log.late(
-            inbox
-                .lock()
-                .map(|g| {
-                    ids.iter()
-                        .filter(|id| g.cmds.get(id).is_none_or(|c| c.answers < t - 1e-9))
-                        .count()
-                })
-                .unwrap_or(ids.len()),
-        );
+        pace_log.late(late);
         world.step_commanded(dt, &commands);
         step += 1;
         let sample = step % sample_every == 0;
@@ -424,7 +460,9 @@ pub async fn run_live(
     if interrupted {
         tracing::warn!(t = world.t, "stopped by a signal; writing what was run");
     }
-    pace_log.finish(world.t);
+    // The pace once, for the log and the report alike.
+    let pace = pace_log.pace(world.t, answer_wait);
+    pace_log.finish(pace.kept_time_scale);
     let _ = bus
         .send(
             &publishers.clock,
@@ -441,7 +479,7 @@ pub async fn run_live(
     recording.finish().await?;
     let mut report = recorder.report(&world, "live", &opts.localization);
     report.vision = vision.as_ref().map(|v| v.score());
-    report.pace = Some(pace_log.pace(world.t, answer_wait));
+    report.pace = Some(pace);
     write_json_atomic(
         &opts.out.join("report.json"),
         &crate::drops::with_dropped(&report, &bus.drops.snapshot())?,
@@ -548,8 +586,11 @@ impl PaceLog {
         self.waits.1 = 0;
     }
 
-    fn finish(&self, t: f64) {
-        let achieved = Self::achieved(self.start, t);
+    /// Says the time scale the run kept (`achieved`, from the clock's start).
+    fn finish(&self, achieved: f64) {
+        if self.steps == 0 {
+            return;
+        }
         if achieved < Self::SHARE * self.requested {
             tracing::warn!(
                 "the run kept {achieved:.2}× real time, behind the requested {}×{}",
@@ -717,6 +758,39 @@ async fn publish_instant(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An answer is due one of the robot's own intervals after its newest: at the
+    /// next instant for an agent that answers every one, every other instant for
+    /// one that decides at half the simulation's rate, and not at all once the
+    /// robot has missed its due instant.
+    #[test]
+    fn an_answer_is_due_by_the_robots_own_rhythm() {
+        let dt = 0.1;
+        assert!(
+            due(1.0, None, 1.1, dt),
+            "every instant, rhythm not seen yet"
+        );
+        assert!(due(1.0, Some(0.1), 1.1, dt));
+        assert!(!due(1.0, Some(0.1), 1.2, dt), "missed 1.1");
+        assert!(!due(1.0, Some(0.2), 1.1, dt), "answers every other instant");
+        assert!(due(1.0, Some(0.2), 1.2, dt));
+        // A gap shorter than a step (two answers to one instant's neighbours) is
+        // read as one step.
+        assert!(due(1.0, Some(0.01), 1.1, dt));
+        // The instants' rounding does not matter.
+        assert!(due(0.30000000000000004, Some(0.1), 0.4, dt));
+    }
+
+    /// A newer command records the robot's rhythm; the same instant again does not.
+    #[test]
+    fn the_interval_between_answers_is_kept() {
+        let t = taker();
+        t.take(CmdSource::Batch, "k", cmd(1, 1.0));
+        t.take(CmdSource::Batch, "k", cmd(1, 1.2));
+        t.take(CmdSource::Batch, "k", cmd(1, 1.2));
+        let g = t.inbox.lock().expect("inbox");
+        assert!((g.gaps[&1] - 0.2).abs() < 1e-12, "{:?}", g.gaps);
+    }
 
     fn cmd(id: u32, answers: f64) -> StepCmd {
         StepCmd {

@@ -82,7 +82,7 @@ enum Command {
         )]
         cmd_timeout: f64,
         /// Live: wall seconds a step waits past its pace for the commands of the robots
-        /// that answered the instant before [default: one step at real time, the
+        /// that answer in time [default: one step at real time, the
         /// scenario's dt], so that a lab too slow for the time scale slows the clock
         /// instead of walking its robots on older commands; 0 keeps the pace whatever
         /// comes

@@ -124,7 +124,7 @@ pub struct Pace {
     /// The time scale the run kept, from the clock's start to the run's end.
     pub kept_time_scale: f64,
     /// How long a step could wait past its pace for the answers of the robots
-    /// that answered the instant before (wall s).
+    /// that answer in time (wall s).
     pub answer_wait_s: f64,
     /// Steps run.
     pub steps: u64,

@@ -58,8 +58,8 @@ pub const CMD_TIMEOUT: Limit = Limit {
     hi: 60.0,
 };
 
-/// Wall seconds a live step waits for the answers of robots that answered the
-/// instant before.
+/// Wall seconds a live step waits past its pace for the answers of robots that
+/// answer in time.
 pub const ANSWER_WAIT: Limit = Limit {
     flag: "--answer-wait",
     lo: 0.0,

@@ -296,7 +296,7 @@ fn a_lab_too_slow_for_its_time_scale_slows_the_clock_instead_of_acting_late() {
     let out = lab_up_paper_at("lab-up-1000x", "1000", &["--localization", "truth"]);
     let report = read_report(&out);
     assert_paper_acceptance(&report);
-    let (steps, waited, late) = pace(&report);
+    let (steps, waited, late_waiting) = pace(&report);
     println!("waiting: {}", report["pace"]);
     let robot_steps = 4 * steps;
     assert!(steps >= 700, "{steps} steps");
@@ -304,8 +304,8 @@ fn a_lab_too_slow_for_its_time_scale_slows_the_clock_instead_of_acting_late() {
     // A command answers its instant unless it took longer than one real-time step
     // (0.1 s wall): a pause of the machine, not the lab. One in a hundred allowed.
     assert!(
-        late * 100 <= robot_steps,
-        "{late} of {robot_steps} robot-steps on a late command: {}",
+        late_waiting * 100 <= robot_steps,
+        "{late_waiting} of {robot_steps} robot-steps on a late command: {}",
         report["pace"]
     );
 
@@ -318,9 +318,12 @@ fn a_lab_too_slow_for_its_time_scale_slows_the_clock_instead_of_acting_late() {
     let (steps, waited, late) = pace(&report);
     println!("not waiting: {}", report["pace"]);
     assert_eq!(waited, 0, "{}", report["pace"]);
+    // Measured here: 2768 of 3020. A quarter, and ten times as many as with the
+    // wait, is what says the wait did it.
     assert!(
-        late * 2 >= 4 * steps,
-        "only {late} of {} robot-steps on a late command at 1000× without the wait: {}",
+        late * 4 >= 4 * steps && late > 10 * late_waiting,
+        "only {late} of {} robot-steps on a late command at 1000× without the wait \
+         ({late_waiting} with it): {}",
         4 * steps,
         report["pace"]
     );
