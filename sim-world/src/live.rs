@@ -49,12 +49,13 @@ pub struct LiveOptions {
     /// A robot with no command newer than this stands (simulated s).
     pub cmd_timeout: f64,
     /// How long a step waits past its pace for the commands of the robots whose
-    /// answer is due and came in time the last time it was (wall s): a lab that cannot answer
-    /// within the pace of a high time scale slows the clock instead of walking its
-    /// robots on the older commands, which would put a delay in the control loop
-    /// that a run at real time does not have. A robot that did not answer the
-    /// due instant in time (its agent gone, paused, cut off, its answers slower
-    /// than this) is not waited for, so a robot lost costs one such wait each time. 0 keeps the pace whatever comes.
+    /// answer is due and came in time the last time it was (wall s): a lab that
+    /// cannot answer within the pace of a high time scale slows the clock instead
+    /// of walking its robots on the older commands, which would put a delay in the
+    /// control loop that a run at real time does not have. A robot that did not
+    /// answer its due instant in time (its agent gone, paused, cut off, its answers
+    /// slower than this) is not waited for, so a robot lost costs one such wait
+    /// each time. 0 keeps the pace whatever comes.
     pub answer_wait: f64,
     /// "truth" (poses from ground truth) or "vision" (poses come from vlm-server).
     pub localization: String,
@@ -81,6 +82,20 @@ struct Inbox {
     /// its agent's rhythm (every instant, or every few when it decides at a lower
     /// rate than the simulation steps).
     gaps: HashMap<u32, f64>,
+}
+
+impl Inbox {
+    /// Whether robot `id`'s newest command answers instant `t`.
+    fn answered(&self, id: u32, t: f64) -> bool {
+        self.cmds.get(&id).is_some_and(|c| c.answers >= t - 1e-9)
+    }
+
+    /// Whether robot `id`'s answer to instant `t` is due by its rhythm ([`due`]).
+    fn due(&self, id: u32, t: f64, dt: f64) -> bool {
+        self.cmds
+            .get(&id)
+            .is_some_and(|c| due(c.answers, self.gaps.get(&id).copied(), t, dt))
+    }
 }
 
 /// Whether a robot's answer to instant `t` is due: its newest command answers
@@ -359,17 +374,12 @@ pub async fn run_live(
             let (all, expected) = inbox
                 .lock()
                 .map(|g| {
-                    let answered = |id: &u32| g.cmds.get(id).is_some_and(|c| c.answers >= t - 1e-9);
-                    let awaited = |k: usize, id: &u32| {
-                        on_time[k]
-                            && !answered(id)
-                            && g.cmds
-                                .get(id)
-                                .is_some_and(|c| due(c.answers, g.gaps.get(id).copied(), t, dt))
+                    let awaited = |(k, &id): (usize, &u32)| {
+                        on_time[k] && !g.answered(id, t) && g.due(id, t, dt)
                     };
                     (
-                        ids.iter().all(answered),
-                        !ids.iter().enumerate().any(|(k, id)| awaited(k, id)),
+                        ids.iter().all(|&id| g.answered(id, t)),
+                        !ids.iter().enumerate().any(awaited),
                     )
                 })
                 .unwrap_or((false, true));
@@ -403,17 +413,16 @@ pub async fn run_live(
             let commands = ids
                 .iter()
                 .enumerate()
-                .map(|(k, id)| {
-                    let cmd = g.cmds.get(id);
-                    if cmd.is_some_and(|c| c.answers >= t - 1e-9) {
+                .map(|(k, &id)| {
+                    if g.answered(id, t) {
                         on_time[k] = true;
                     } else {
                         late += 1;
-                        if cmd.is_some_and(|c| due(c.answers, g.gaps.get(id).copied(), t, dt)) {
+                        if g.due(id, t, dt) {
                             on_time[k] = false;
                         }
                     }
-                    match cmd {
+                    match g.cmds.get(&id) {
                         Some(c) if t - c.answers <= opts.cmd_timeout => StepCommand {
                             step_x: c.step_x,
                             step_y: c.step_y,
@@ -427,7 +436,7 @@ pub async fn run_live(
                 .collect();
             (commands, late)
         };
-        pace_log.late(late);
+        pace_log.walked(late);
         world.step_commanded(dt, &commands);
         step += 1;
         let sample = step % sample_every == 0;
@@ -528,7 +537,7 @@ impl PaceLog {
     }
 
     /// One step walked, `late` of its robots on a command older than its instant.
-    fn late(&mut self, late: usize) {
+    fn walked(&mut self, late: usize) {
         self.steps += 1;
         self.late += late as u64;
     }

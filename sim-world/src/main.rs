@@ -82,10 +82,9 @@ enum Command {
         )]
         cmd_timeout: f64,
         /// Live: wall seconds a step waits past its pace for the commands of the robots
-        /// that answer in time [default: one step at real time, the
-        /// scenario's dt], so that a lab too slow for the time scale slows the clock
-        /// instead of walking its robots on older commands; 0 keeps the pace whatever
-        /// comes
+        /// that answer in time [default: one step at real time, the scenario's dt], so
+        /// that a lab too slow for the time scale slows the clock instead of walking its
+        /// robots on older commands; 0 keeps the pace whatever comes
         #[arg(long, allow_negative_numbers = true, requires = "live")]
         answer_wait: Option<f64>,
         /// Live: seed of the pose noise

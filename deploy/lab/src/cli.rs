@@ -138,9 +138,9 @@ pub struct UpArgs {
     pub wait_for_lab: Option<f64>,
 
     /// Wall seconds a step of sim-world waits past its pace for the commands of the
-    /// robots that answer in time, so that a lab too slow for the time
-    /// scale slows the clock instead of walking its robots on older commands; 0
-    /// keeps the pace whatever comes [default: sim-world's, one step at real time]
+    /// robots that answer in time, so that a lab too slow for the time scale slows
+    /// the clock instead of walking its robots on older commands; 0 keeps the pace
+    /// whatever comes [default: sim-world's, one step at real time]
     #[arg(long, value_name = "S", value_parser = answer_wait_seconds)]
     pub answer_wait: Option<f64>,
 }
