@@ -2,7 +2,8 @@
 //!
 //! Six robots walk across the paper's area at the NAO's top speed (0.16 m/s),
 //! turning slowly and turning back at the area's edges, past one obstacle; frames
-//! come at 10 Hz. Every frame is rendered (not timed), then timed twice on the same
+//! come at 10 Hz. Every frame is rendered (timed apart, beside the same frame
+//! rendered with the lens undistorted exactly at every sample), then timed twice on the same
 //! pixels: socioform's pipeline (the [`Finder`]'s search — the whole frame once a
 //! second, windows around the predicted markers in between — checks, floor poses,
 //! tracking) and the bare `aruco::detect_markers` on the whole frame with OpenCV's
@@ -68,6 +69,12 @@ pub struct BenchLine {
     pub lost_in_windows: u64,
     /// Markers found only by trying rejected candidates again, enlarged.
     pub recovered_from_rejected: u64,
+    /// Rendering the frames, as sim-world's camera does (CPU ms per frame, median),
+    /// and the same frames rendered with the lens undistorted by Newton's method at
+    /// every sample instead of by the renderer's table: the baseline, and its ratio.
+    pub render_cpu_ms_median: f64,
+    pub render_exact_cpu_ms_median: f64,
+    pub render_ratio_to_exact: f64,
     /// The machine's 1-minute load average when the run ended.
     pub load_average: f64,
 }
@@ -171,6 +178,9 @@ pub fn bench_with(
     search: FinderParams,
 ) -> Result<BenchLine, CvError> {
     let mut renderer = Renderer::new(spec, seed)?;
+    let mut exact = Renderer::new(spec, seed)?;
+    exact.exact = true;
+    let (mut render_cpu, mut exact_cpu) = (Vec::new(), Vec::new());
     let mut finder = Finder::new(search)?;
     let mut baseline = Detector::new(false)?;
     let layout = layout();
@@ -190,7 +200,12 @@ pub fn bench_with(
     for f in 0..frames {
         let t = f as f64 * 0.1;
         let things = scene(t);
+        let c0 = thread_cpu_ms();
         let img = renderer.render(&things);
+        render_cpu.push(thread_cpu_ms() - c0);
+        let c0 = thread_cpu_ms();
+        std::hint::black_box(exact.render(&things));
+        exact_cpu.push(thread_cpu_ms() - c0);
         let truth: BTreeMap<u32, &Thing> = things
             .iter()
             .filter(|th| marker_visible(&spec, th, 0.0))
@@ -295,6 +310,11 @@ pub fn bench_with(
         window_cpu_ms_median: r3(quantile(&mut window_cpu, 0.5)),
         lost_in_windows: finder.counts.lost,
         recovered_from_rejected: finder.counts.recovered,
+        render_cpu_ms_median: r3(quantile(&mut render_cpu.clone(), 0.5)),
+        render_exact_cpu_ms_median: r3(quantile(&mut exact_cpu.clone(), 0.5)),
+        render_ratio_to_exact: r3(
+            quantile(&mut render_cpu, 0.5) / quantile(&mut exact_cpu, 0.5).max(1e-9)
+        ),
         load_average: load_average(),
     })
 }

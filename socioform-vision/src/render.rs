@@ -2,9 +2,12 @@
 //!
 //! Every pixel of a thing is sampled 3 × 3 times (antialiasing); each sample also
 //! has its own instant within the exposure, so a moving marker is blurred along its
-//! motion. The floor is a fixed texture (two octaves of value noise) computed once;
-//! sensor noise (Gaussian, `noise` grey levels) is added to every pixel of every
-//! frame. Pixel (x, y) covers [x − ½, x + ½] × [y − ½, y + ½], OpenCV's convention,
+//! motion. A sample's ray is undistorted by a table of the lens's radial ratio
+//! ([`Radial`], within a millionth of a pixel over the image) rather than by
+//! Newton's method at every sample, which took 60 % of a frame's time. The floor is
+//! a fixed texture (two octaves of value noise) computed once; sensor noise
+//! (Gaussian, `noise` grey levels) is added to every pixel of every frame. Pixel
+//! (x, y) covers [x − ½, x + ½] × [y − ½, y + ½], OpenCV's convention,
 //! so corners found by OpenCV compare directly with [`marker_corners`].
 //!
 //! A robot is its body (a grey disc of the body radius at shoulder height, 0.12 m
@@ -12,7 +15,8 @@
 //! light disc of its radius at marker height with its marker in the middle; a
 //! reference marker lies on the floor.
 
-use socioform_core::camera::Camera;
+use nalgebra::Vector3;
+use socioform_core::camera::{Camera, Intrinsics};
 use socioform_core::geometry::rotate;
 use socioform_core::scenario::CameraSpec;
 use socioform_core::Vec2;
@@ -125,9 +129,78 @@ struct Layer {
     shape: Shape,
 }
 
+/// The lens's undistortion by table: the ratio r / r_d of the undistorted to the
+/// distorted radius, a smooth function of q = r_d², sampled at [`Radial::SIZE`]
+/// points over the image's q and interpolated linearly; beyond the table (outside
+/// the image) the exact [`Intrinsics::undistort`].
+#[derive(Debug, Clone)]
+struct Radial {
+    intrinsics: Intrinsics,
+    inv_step: f64,
+    ratio: Vec<f64>,
+}
+
+impl Radial {
+    const SIZE: usize = 1 << 14;
+
+    /// The table of a camera's lens over its image and 2 pixels around it.
+    fn new(cam: &Camera) -> Radial {
+        let i = cam.intrinsics;
+        let (w, h) = (f64::from(cam.width), f64::from(cam.height));
+        // q is largest at a corner of the (rectangular) pixel range.
+        let q_max = [
+            (-2.0, -2.0),
+            (w + 2.0, -2.0),
+            (-2.0, h + 2.0),
+            (w + 2.0, h + 2.0),
+        ]
+        .iter()
+        .map(|&(u, v): &(f64, f64)| {
+            let (x, y) = ((u - i.cx) / i.fx, (v - i.cy) / i.fy);
+            x * x + y * y
+        })
+        .fold(0.0, f64::max);
+        let step = q_max / (Self::SIZE - 1) as f64;
+        let ratio = (0..Self::SIZE)
+            .map(|k| {
+                let rd = (k as f64 * step).sqrt();
+                if rd < 1e-12 {
+                    1.0
+                } else {
+                    i.undistort(rd, 0.0).0 / rd
+                }
+            })
+            .collect();
+        Radial {
+            intrinsics: i,
+            inv_step: 1.0 / step,
+            ratio,
+        }
+    }
+
+    /// The undistorted normalised coordinates of pixel (u, v), as
+    /// [`Camera::normalised`].
+    fn normalised(&self, u: f64, v: f64) -> (f64, f64) {
+        let i = &self.intrinsics;
+        let (xd, yd) = ((u - i.cx) / i.fx, (v - i.cy) / i.fy);
+        let f = (xd * xd + yd * yd) * self.inv_step;
+        if f.is_nan() || f >= (Self::SIZE - 1) as f64 {
+            return i.undistort(xd, yd);
+        }
+        let k = f as usize;
+        let (a, b) = (self.ratio[k], self.ratio[k + 1]);
+        let s = a + (b - a) * (f - k as f64);
+        (xd * s, yd * s)
+    }
+}
+
 /// Renders frames of one camera.
 pub struct Renderer {
     pub spec: CameraSpec,
+    /// Undistort every sample by Newton's method instead of the table (the
+    /// reference the table is tested and benchmarked against).
+    pub exact: bool,
+    radial: Radial,
     dict: Dictionary,
     floor: Vec<u8>,
     noise: Vec<i16>,
@@ -195,6 +268,8 @@ impl Renderer {
             .collect();
         Ok(Renderer {
             spec,
+            exact: false,
+            radial: Radial::new(&cam),
             dict,
             floor,
             noise,
@@ -283,6 +358,17 @@ impl Renderer {
         let mut img = self.floor.clone();
         let exposure = self.spec.exposure;
         let n = SS * SS;
+        // Each sample's place in its pixel and its instant in the exposure,
+        // decorrelated from its place.
+        let samples: [(f64, f64, f64); SS * SS] = std::array::from_fn(|k| {
+            let (i, j) = (k % SS, k / SS);
+            (
+                -0.5 + (i as f64 + 0.5) / SS as f64,
+                -0.5 + (j as f64 + 0.5) / SS as f64,
+                exposure * (((k * 5) % n) as f64 + 0.5) / n as f64 - exposure / 2.0,
+            )
+        });
+        let to_world = cam.rotation.transpose();
         for layer in self.layers(things) {
             let reach = match layer.shape {
                 Shape::Disc { radius, .. } => radius,
@@ -311,15 +397,16 @@ impl Renderer {
             for y in y0..=y1 {
                 for x in x0..=x1 {
                     let (mut sum, mut hits) = (0.0, 0usize);
-                    for k in 0..n {
-                        let (i, j) = (k % SS, k / SS);
-                        let u = x as f64 - 0.5 + (i as f64 + 0.5) / SS as f64;
-                        let v = y as f64 - 0.5 + (j as f64 + 0.5) / SS as f64;
-                        // Each sample's instant in the exposure, decorrelated from
-                        // its place in the pixel.
-                        let tau =
-                            exposure * (((k * 5) % n) as f64 + 0.5) / n as f64 - exposure / 2.0;
-                        let Some(p) = cam.meet_plane(cam.ray(u, v), layer.height) else {
+                    for &(du, dv, tau) in &samples {
+                        let (u, v) = (x as f64 + du, y as f64 + dv);
+                        let (nx, ny) = if self.exact {
+                            cam.normalised(u, v)
+                        } else {
+                            self.radial.normalised(u, v)
+                        };
+                        let Some(p) =
+                            cam.meet_plane(to_world * Vector3::new(nx, ny, 1.0), layer.height)
+                        else {
                             continue;
                         };
                         let local =
@@ -409,5 +496,68 @@ mod tests {
             "{c:?}"
         );
         assert!(!marker_visible(&spec, &folded, 2.0));
+    }
+
+    #[test]
+    fn the_lens_table_undistorts_every_pixel_as_newtons_method_does() {
+        // The default lens and a strong barrel with k2, each at its corners too.
+        for (k1, k2) in [(-0.05, 0.0), (-0.2, 0.03), (0.05, 0.0), (0.0, 0.0)] {
+            let spec = CameraEntry {
+                k1,
+                k2,
+                ..CameraEntry::default()
+            }
+            .check()
+            .expect("camera");
+            let cam = spec.camera;
+            let radial = Radial::new(&cam);
+            let mut worst = 0.0f64;
+            for j in -2..=(cam.height as i32 + 2) * 3 {
+                for i in -2..=(cam.width as i32 + 2) * 3 {
+                    let (u, v) = (f64::from(i) / 3.0, f64::from(j) / 3.0);
+                    let (a, b) = radial.normalised(u, v);
+                    let (c, d) = cam.normalised(u, v);
+                    let fx = cam.intrinsics.fx;
+                    worst = worst.max(((a - c) * fx).abs()).max(((b - d) * fx).abs());
+                }
+            }
+            assert!(worst < 1e-6, "k1 {k1} k2 {k2}: {worst} px");
+        }
+    }
+
+    #[test]
+    fn a_frame_rendered_by_the_lens_table_is_the_frame_rendered_exactly() {
+        let spec = CameraSpec {
+            noise: 0.0,
+            ..spec()
+        };
+        let things: Vec<Thing> = (0..6)
+            .map(|k| Thing {
+                velocity: Vec2::new(0.16, -0.05 * f64::from(k)),
+                ..Thing::standing_robot(
+                    k,
+                    Vec2::new(0.5 + 1.2 * f64::from(k), 0.3 + 0.2 * f64::from(k)),
+                    0.7 * f64::from(k),
+                )
+            })
+            .collect();
+        let mut table = Renderer::new(spec, 1).expect("renderer");
+        let mut exact = Renderer::new(spec, 1).expect("renderer");
+        exact.exact = true;
+        let (a, b) = (table.render(&things), exact.render(&things));
+        let differ: Vec<(usize, u8, u8)> = a
+            .iter()
+            .zip(&b)
+            .enumerate()
+            .filter(|(_, (p, q))| p != q)
+            .map(|(k, (p, q))| (k, *p, *q))
+            .collect();
+        // A grey level exactly between two integers may round either way; no more.
+        assert!(
+            differ.len() <= 3 && differ.iter().all(|&(_, p, q)| p.abs_diff(q) == 1),
+            "{differ:?}"
+        );
+        let drawn = a.iter().zip(&table.floor).filter(|(p, f)| p != f).count();
+        assert!(drawn > 6 * 2000, "{drawn} pixels drawn");
     }
 }
