@@ -350,9 +350,18 @@ pub async fn run_live(
     // for at every step in vain.
     let mut on_time = vec![true; ids.len()];
     let mut step = 0u64;
+    // Where the current step's pace begins: the previous step's deadline, so that
+    // the timer's overshoot of each sleep (up to a millisecond) does not add up
+    // over the run; a step that starts more than a pace behind it begins the
+    // schedule again, so a slow step is not followed by a burst of short ones.
+    let mut slot = Instant::now();
     while !interrupted && step < steps {
         let started = Instant::now();
-        let deadline = started + pace;
+        if started.saturating_duration_since(slot) > pace {
+            slot = started;
+        }
+        let deadline = slot + pace;
+        slot = deadline;
         let t = world.t;
         now_bits.store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
         publish_instant(
@@ -365,6 +374,7 @@ pub async fn run_live(
             vision.as_mut(),
         )
         .await?;
+        let published = Instant::now();
         // Wait for the answers to this instant, within the step's wall time, and
         // past it (up to `answer_wait`) while a robot whose answer is due, and who
         // answered its last due instant in time, has not answered.
@@ -384,6 +394,7 @@ pub async fn run_live(
                 })
                 .unwrap_or((false, true));
             if all {
+                pace_log.answered(published.duration_since(started), published.elapsed());
                 break;
             }
             let now = Instant::now();
@@ -516,6 +527,10 @@ struct PaceLog {
     steps: u64,
     /// Robot-steps walked on a command that does not answer the instant walked.
     late: u64,
+    /// Per step every robot answered: the time its instant took to publish, and
+    /// from then until the last answer (ms).
+    publish_ms: Vec<f32>,
+    answers_ms: Vec<f32>,
 }
 
 impl PaceLog {
@@ -533,7 +548,16 @@ impl PaceLog {
             waits: (0, 0),
             steps: 0,
             late: 0,
+            publish_ms: Vec::new(),
+            answers_ms: Vec::new(),
         }
+    }
+
+    /// A step whose instant took `publish` to publish and whose answers all came
+    /// `answers` after.
+    fn answered(&mut self, publish: Duration, answers: Duration) {
+        self.publish_ms.push((publish.as_secs_f64() * 1e3) as f32);
+        self.answers_ms.push((answers.as_secs_f64() * 1e3) as f32);
     }
 
     /// One step walked, `late` of its robots on a command older than its instant.
@@ -551,6 +575,10 @@ impl PaceLog {
             steps: self.steps,
             steps_waited_past_pace: self.waits.0,
             late_commands: self.late,
+            publish_ms_median: quantile_ms(&self.publish_ms, 0.5),
+            publish_ms_p99: quantile_ms(&self.publish_ms, 0.99),
+            answers_ms_median: quantile_ms(&self.answers_ms, 0.5),
+            answers_ms_p99: quantile_ms(&self.answers_ms, 0.99),
         }
     }
 
@@ -610,6 +638,17 @@ impl PaceLog {
             tracing::info!("the run kept the requested {}× real time", self.requested);
         }
     }
+}
+
+/// The `q` quantile of durations in ms (nearest rank), to µs; 0 if there are none.
+fn quantile_ms(v: &[f32], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut v = v.to_vec();
+    v.sort_by(f32::total_cmp);
+    let k = ((v.len() - 1) as f64 * q).round() as usize;
+    (f64::from(v[k]) * 1e3).round() / 1e3
 }
 
 fn keep(world: &World, samples: &mut [Vec<(f64, f64, f64, f64)>]) {
@@ -868,5 +907,22 @@ mod tests {
         assert_eq!(d.get("step-cmd/id-mismatch"), Some(&2), "{d:?}");
         t.take_own_key(Some(1), "socioform/robot/1/cmd", cmd(1, 1.0));
         assert_eq!(held(&t, 1), Some(1.0));
+    }
+
+    #[test]
+    fn the_pace_says_where_a_steps_time_went() {
+        let mut log = PaceLog::new(4.0, 0.0);
+        assert_eq!(log.pace(0.0, Duration::ZERO).publish_ms_median, 0.0);
+        for k in 1..=100u64 {
+            log.walked(0);
+            log.answered(
+                Duration::from_micros(100 * k),
+                Duration::from_micros(1000 + 10 * k),
+            );
+        }
+        let p = log.pace(10.0, Duration::from_millis(100));
+        assert_eq!(p.steps, 100);
+        assert_eq!((p.publish_ms_median, p.publish_ms_p99), (5.1, 9.9));
+        assert_eq!((p.answers_ms_median, p.answers_ms_p99), (1.51, 1.99));
     }
 }

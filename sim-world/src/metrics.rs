@@ -134,6 +134,19 @@ pub struct Pace {
     /// (an older one, or none): a delay in the control loop, which a lab that keeps
     /// up has not.
     pub late_commands: u64,
+    /// Where a step's wall time went (ms, median and 99th percentile): publishing
+    /// its instant (the clock and the poses, or with vision the camera frame,
+    /// rendered and encoded), and from then until the last robot's answer came,
+    /// over the steps every robot answered. A step's pace is `1000 · dt /
+    /// requested_time_scale` ms.
+    #[serde(default)]
+    pub publish_ms_median: f64,
+    #[serde(default)]
+    pub publish_ms_p99: f64,
+    #[serde(default)]
+    pub answers_ms_median: f64,
+    #[serde(default)]
+    pub answers_ms_p99: f64,
 }
 
 /// Collects the metrics of one run.

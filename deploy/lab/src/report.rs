@@ -190,6 +190,14 @@ fn pace_line(v: &Value) -> Option<String> {
         "; robot-steps on a late command {}",
         count("late_commands")
     ));
+    if let (Some(publish), Some(answers)) =
+        (num(p, "/publish_ms_median"), num(p, "/answers_ms_median"))
+    {
+        line.push_str(&format!(
+            "; a step (medians): its instant published in {publish:.1} ms, the answers \
+             {answers:.1} ms after"
+        ));
+    }
     Some(line)
 }
 
@@ -323,6 +331,18 @@ mod tests {
             "pace: kept 3.32× real time of the requested 4×; 650 of 759 steps waited for \
              the lab's answers; robot-steps on a late command 0"
         );
+        v["pace"]["publish_ms_median"] = json!(21.43);
+        v["pace"]["answers_ms_median"] = json!(6.2);
+        let lines = summarize(&v).expect("summary");
+        assert!(
+            lines[1].ends_with(
+                "command 0; a step (medians): its instant published in 21.4 ms, the \
+                 answers 6.2 ms after"
+            ),
+            "{}",
+            lines[1]
+        );
+        v["pace"]["publish_ms_median"] = json!(null);
         v["pace"]["steps_waited_past_pace"] = json!(0);
         v["pace"]["late_commands"] = json!(12);
         let lines = summarize(&v).expect("summary");
