@@ -14,6 +14,7 @@ use std::time::Instant;
 
 use socioform_core::consensus::NeighbourError;
 use socioform_core::control::{self, Inputs, OtherRobot};
+use socioform_core::estimate::PoseFilter;
 use socioform_core::scenario::Scenario;
 use socioform_core::social_force::Obstacle;
 use socioform_core::virtual_structure::Reference as CoreReference;
@@ -125,6 +126,9 @@ pub struct Robot {
     pub reference: Option<Reference>,
     pub last_answered: f64,
     pub mode: String,
+    /// The estimate of its own pose from the poses heard
+    /// (`socioform_core::estimate`, `--pose-gain`).
+    pub filter: PoseFilter,
 }
 
 /// The decision of one control step, as messages.
@@ -255,8 +259,10 @@ impl Robot {
         t: &Timeouts,
         dropped: u64,
     ) -> Decision {
-        let pose = Pose::new(own.x, own.y, own.theta);
         let stamp = own.stamp;
+        let pose = self
+            .filter
+            .update(Pose::new(own.x, own.y, own.theta), stamp);
         let mut mode = "tracking";
         let reference = match &self.reference {
             None => None,
@@ -294,7 +300,7 @@ impl Robot {
         if heard.len() < self.neighbours.len() && mode == "tracking" {
             mode = "degraded";
         }
-        let others = self.avoided(p, crowd, Vec2::new(own.x, own.y), stamp, t);
+        let others = self.avoided(p, crowd, pose.position(), stamp, t);
         let (out, mode) = match reference {
             Some(reference) if fresh_own => {
                 let out = control::step(
@@ -315,6 +321,7 @@ impl Robot {
         let command = out
             .map_or(StepCommand::stand(p.step_period), |o| o.command)
             .saturated(p);
+        self.filter.commanded(command);
         if self.mode != mode {
             self.mode = mode.to_string();
         }
@@ -324,9 +331,9 @@ impl Robot {
             schema: SCHEMA,
             stamp,
             id: self.id,
-            x: own.x,
-            y: own.y,
-            theta: own.theta,
+            x: pose.x,
+            y: pose.y,
+            theta: pose.theta,
             ex: out.map_or(0.0, |o| o.error.x),
             ey: out.map_or(0.0, |o| o.error.y),
             vx: out.map_or(zero, |o| o.desired).x,
@@ -379,6 +386,9 @@ pub struct Options {
     /// Most control steps per second per robot (in the followed clock).
     pub rate_hz: f64,
     pub timeouts: Timeouts,
+    /// How much of each pose heard the robot's own pose estimate takes
+    /// (`--pose-gain`, `socioform_core::estimate`; 1 takes every pose as heard).
+    pub pose_gain: f64,
 }
 
 enum Event {
@@ -856,6 +866,7 @@ pub async fn run(
                 reference: None,
                 last_answered: f64::NEG_INFINITY,
                 mode: "waiting".into(),
+                filter: PoseFilter::new(opts.pose_gain),
             },
         );
     }
@@ -1254,6 +1265,7 @@ mod tests {
             reference: None,
             last_answered: 0.0,
             mode: "waiting".into(),
+            filter: PoseFilter::new(1.0),
         }
     }
 
@@ -1359,6 +1371,7 @@ mod tests {
             ids: vec![1],
             rate_hz: 10.0,
             timeouts: Timeouts::default(),
+            pose_gain: 1.0,
         };
         let mut r = robot();
         r.reference = Some(reference(0.0));
@@ -1397,6 +1410,7 @@ mod tests {
             ids: vec![1],
             rate_hz: 10.0,
             timeouts: Timeouts::default(),
+            pose_gain: 1.0,
         };
         let drops = socioform_net::Drops::default();
         let mut core = Core::new(

@@ -41,8 +41,20 @@ struct Cli {
     /// Another robot's pose older than this (s) is forgotten
     #[arg(long, default_value_t = 3.0)]
     other_pose_forget: f64,
+    /// How much of each pose heard the robot's own pose estimate takes, in (0, 1]:
+    /// the rest is where its last command carried the last estimate (1: every
+    /// pose as heard; README, The control law)
+    #[arg(long, default_value_t = socioform_core::estimate::DEFAULT_GAIN, value_parser = pose_gain)]
+    pose_gain: f64,
     #[command(flatten)]
     zenoh: ZenohArgs,
+}
+
+fn pose_gain(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(g) if g > 0.0 && g <= 1.0 => Ok(g),
+        _ => Err(format!("`{s}` is not a gain in (0, 1]")),
+    }
 }
 
 #[tokio::main(flavor = "multi_thread", worker_threads = 2)]
@@ -83,6 +95,7 @@ async fn main() -> ExitCode {
         ids,
         rate_hz: cli.rate,
         timeouts,
+        pose_gain: cli.pose_gain,
     };
     let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys, stopped| {
         agent::run(bus, keys, scenario, opts, stopped)

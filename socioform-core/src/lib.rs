@@ -30,6 +30,7 @@ pub mod consensus;
 pub mod control;
 pub mod coverage;
 pub mod error;
+pub mod estimate;
 pub mod geometry;
 pub mod params;
 pub mod rng;
