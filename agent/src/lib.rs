@@ -1344,6 +1344,42 @@ mod tests {
         assert!(d.state.neighbours_heard.is_empty());
     }
 
+    /// The robot decides on its pose estimate, and its state publishes it: a pose
+    /// 1 cm from where its last command carried it moves the estimate a fifth of
+    /// that at the default gain; a pose 0.3 m off is taken as heard.
+    #[test]
+    fn the_robot_decides_on_its_pose_estimate_and_publishes_it() {
+        let p = Params::paper();
+        let t = Timeouts::default();
+        let mut r = robot();
+        r.filter = PoseFilter::new(socioform_core::estimate::DEFAULT_GAIN);
+        r.reference = Some(reference(0.0));
+        let first = r.decide(&p, &World::default(), &pose(1, 0.0, 0.0, 0.0), 0.0, &t, 0);
+        assert_eq!((first.state.x, first.state.y), (0.0, 0.0));
+        let c = &first.cmd;
+        let walked = StepCommand {
+            step_x: c.step_x,
+            step_y: c.step_y,
+            step_theta: c.step_theta,
+            period: c.period,
+        };
+        assert!(walked.step_x > 0.0, "{walked:?}");
+        let (predicted, _) =
+            socioform_core::walking::integrate(&Pose::new(0.0, 0.0, 0.0), &walked, 0.1);
+        let heard = pose(1, 0.1, predicted.x + 0.01, predicted.y);
+        let second = r.decide(&p, &World::default(), &heard, 0.1, &t, 0);
+        assert!(
+            (second.state.x - (predicted.x + 0.002)).abs() < 1e-12,
+            "{} against {}",
+            second.state.x,
+            predicted.x
+        );
+        assert!((second.state.y - predicted.y).abs() < 1e-12);
+        let far = pose(1, 0.2, 0.3, 0.0);
+        let third = r.decide(&p, &World::default(), &far, 0.2, &t, 0);
+        assert_eq!((third.state.x, third.state.y), (0.3, 0.0));
+    }
+
     fn reference(stamp: f64) -> Reference {
         Reference {
             schema: SCHEMA,

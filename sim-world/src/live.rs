@@ -350,18 +350,21 @@ pub async fn run_live(
     // for at every step in vain.
     let mut on_time = vec![true; ids.len()];
     let mut step = 0u64;
-    // Where the current step's pace begins: the previous step's deadline, so that
+    // When the current step may end: the previous step's end plus a pace, so that
     // the timer's overshoot of each sleep (up to a millisecond) does not add up
-    // over the run; a step that starts more than a pace behind it begins the
+    // over the run; a step that starts more than a pace past its slot begins the
     // schedule again, so a slow step is not followed by a burst of short ones.
+    // Only the sleep at the step's end keeps to it: the answers are waited for
+    // a whole pace from the step's start, as ever.
     let mut slot = Instant::now();
     while !interrupted && step < steps {
         let started = Instant::now();
         if started.saturating_duration_since(slot) > pace {
             slot = started;
         }
-        let deadline = slot + pace;
-        slot = deadline;
+        let deadline = started + pace;
+        let scheduled = slot + pace;
+        slot = scheduled;
         let t = world.t;
         now_bits.store(t.to_bits(), std::sync::atomic::Ordering::Relaxed);
         publish_instant(
@@ -375,6 +378,7 @@ pub async fn run_live(
         )
         .await?;
         let published = Instant::now();
+        pace_log.published(published.duration_since(started));
         // Wait for the answers to this instant, within the step's wall time, and
         // past it (up to `answer_wait`) while a robot whose answer is due, and who
         // answered its last due instant in time, has not answered.
@@ -394,7 +398,7 @@ pub async fn run_live(
                 })
                 .unwrap_or((false, true));
             if all {
-                pace_log.answered(published.duration_since(started), published.elapsed());
+                pace_log.answered(published.elapsed());
                 break;
             }
             let now = Instant::now();
@@ -462,9 +466,9 @@ pub async fn run_live(
             break;
         }
         let now = Instant::now();
-        if now < deadline {
+        if now < scheduled {
             tokio::select! {
-                _ = tokio::time::sleep(deadline - now) => {}
+                _ = tokio::time::sleep(scheduled - now) => {}
                 _ = &mut shutdown => { interrupted = true; }
             }
         } else {
@@ -527,8 +531,8 @@ struct PaceLog {
     steps: u64,
     /// Robot-steps walked on a command that does not answer the instant walked.
     late: u64,
-    /// Per step every robot answered: the time its instant took to publish, and
-    /// from then until the last answer (ms).
+    /// Per step, the time its instant took to publish; per step every robot
+    /// answered, from then until the last answer (ms).
     publish_ms: Vec<f32>,
     answers_ms: Vec<f32>,
 }
@@ -553,10 +557,13 @@ impl PaceLog {
         }
     }
 
-    /// A step whose instant took `publish` to publish and whose answers all came
-    /// `answers` after.
-    fn answered(&mut self, publish: Duration, answers: Duration) {
+    /// A step whose instant took `publish` to publish.
+    fn published(&mut self, publish: Duration) {
         self.publish_ms.push((publish.as_secs_f64() * 1e3) as f32);
+    }
+
+    /// A step whose answers all came `answers` after its instant was published.
+    fn answered(&mut self, answers: Duration) {
         self.answers_ms.push((answers.as_secs_f64() * 1e3) as f32);
     }
 
@@ -577,6 +584,7 @@ impl PaceLog {
             late_commands: self.late,
             publish_ms_median: quantile_ms(&self.publish_ms, 0.5),
             publish_ms_p99: quantile_ms(&self.publish_ms, 0.99),
+            answered_steps: self.answers_ms.len() as u64,
             answers_ms_median: quantile_ms(&self.answers_ms, 0.5),
             answers_ms_p99: quantile_ms(&self.answers_ms, 0.99),
         }
@@ -640,15 +648,16 @@ impl PaceLog {
     }
 }
 
-/// The `q` quantile of durations in ms (nearest rank), to µs; 0 if there are none.
-fn quantile_ms(v: &[f32], q: f64) -> f64 {
+/// The `q` quantile of durations in ms (nearest rank), to µs; none if there are
+/// none.
+fn quantile_ms(v: &[f32], q: f64) -> Option<f64> {
     if v.is_empty() {
-        return 0.0;
+        return None;
     }
     let mut v = v.to_vec();
     v.sort_by(f32::total_cmp);
     let k = ((v.len() - 1) as f64 * q).round() as usize;
-    (f64::from(v[k]) * 1e3).round() / 1e3
+    Some((f64::from(v[k]) * 1e3).round() / 1e3)
 }
 
 fn keep(world: &World, samples: &mut [Vec<(f64, f64, f64, f64)>]) {
@@ -912,17 +921,28 @@ mod tests {
     #[test]
     fn the_pace_says_where_a_steps_time_went() {
         let mut log = PaceLog::new(4.0, 0.0);
-        assert_eq!(log.pace(0.0, Duration::ZERO).publish_ms_median, 0.0);
+        let none = log.pace(0.0, Duration::ZERO);
+        assert_eq!(
+            (none.publish_ms_median, none.answers_ms_median),
+            (None, None)
+        );
         for k in 1..=100u64 {
             log.walked(0);
-            log.answered(
-                Duration::from_micros(100 * k),
-                Duration::from_micros(1000 + 10 * k),
-            );
+            log.published(Duration::from_micros(100 * k));
+            // Every other step answered whole.
+            if k % 2 == 0 {
+                log.answered(Duration::from_micros(1000 + 10 * k));
+            }
         }
         let p = log.pace(10.0, Duration::from_millis(100));
-        assert_eq!(p.steps, 100);
-        assert_eq!((p.publish_ms_median, p.publish_ms_p99), (5.1, 9.9));
-        assert_eq!((p.answers_ms_median, p.answers_ms_p99), (1.51, 1.99));
+        assert_eq!((p.steps, p.answered_steps), (100, 50));
+        assert_eq!(
+            (p.publish_ms_median, p.publish_ms_p99),
+            (Some(5.1), Some(9.9))
+        );
+        assert_eq!(
+            (p.answers_ms_median, p.answers_ms_p99),
+            (Some(1.52), Some(2.0))
+        );
     }
 }

@@ -136,17 +136,20 @@ pub struct Pace {
     pub late_commands: u64,
     /// Where a step's wall time went (ms, median and 99th percentile): publishing
     /// its instant (the clock and the poses, or with vision the camera frame,
-    /// rendered and encoded), and from then until the last robot's answer came,
-    /// over the steps every robot answered. A step's pace is `1000 · dt /
-    /// requested_time_scale` ms.
+    /// rendered and encoded), over every step; and from then until the last
+    /// robot's answer came, over the steps every robot answered
+    /// (`answered_steps`). Absent when no step was. A step's pace is
+    /// `1000 · dt / requested_time_scale` ms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub publish_ms_median: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub publish_ms_p99: Option<f64>,
     #[serde(default)]
-    pub publish_ms_median: f64,
-    #[serde(default)]
-    pub publish_ms_p99: f64,
-    #[serde(default)]
-    pub answers_ms_median: f64,
-    #[serde(default)]
-    pub answers_ms_p99: f64,
+    pub answered_steps: u64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub answers_ms_median: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub answers_ms_p99: Option<f64>,
 }
 
 /// Collects the metrics of one run.

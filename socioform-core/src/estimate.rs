@@ -17,10 +17,15 @@
 //!
 //! The estimate starts again from the pose heard when it is the first, when it
 //! comes more than [`GAP_S`] after the last (the robot may have been stopped,
-//! moved, or its agent paused), when its stamp goes back, and when it is farther
-//! from the prediction than [`JUMP_M`] or [`JUMP_RAD`] (a robot carried away, a
+//! moved, or its agent paused; so an agent deciding at under 2 Hz takes every
+//! pose as heard), when its stamp goes back, and when it is farther from the
+//! prediction than [`JUMP_M`] or [`JUMP_RAD`] (a robot carried away, a
 //! localization that jumped): a filter that held on to its prediction there would
-//! steer by a place the robot has left.
+//! steer by a place the robot has left. The gates lie beyond the lag of a robot
+//! that does not walk at all while commanded at its top speed and turn, whose
+//! estimate runs ahead by (1 − gain) / gain of one pose's predicted walk (at gain
+//! 0.2 and 10 Hz, 0.064 m and 0.28 rad) and settles there, rather than running
+//! ahead and snapping back again and again.
 
 use crate::geometry::{wrap_angle, Pose};
 use crate::walking::{integrate, StepCommand};
@@ -28,9 +33,9 @@ use crate::walking::{integrate, StepCommand};
 /// Longest time between two poses over which the estimate is carried (s).
 pub const GAP_S: f64 = 0.5;
 /// Farthest a pose heard may lie from the prediction and still be blended (m).
-pub const JUMP_M: f64 = 0.05;
+pub const JUMP_M: f64 = 0.15;
 /// Largest heading difference from the prediction that is still blended (rad).
-pub const JUMP_RAD: f64 = 0.15;
+pub const JUMP_RAD: f64 = 0.5;
 /// The gain a robot's agent uses unless told otherwise.
 pub const DEFAULT_GAIN: f64 = 0.2;
 
@@ -173,20 +178,39 @@ mod tests {
         assert!(ratio > 0.2 && ratio < 0.45, "{ratio}");
     }
 
-    #[test]
-    fn a_robot_that_walks_otherwise_is_pulled_back_to_its_poses() {
-        // Commanded to walk, it stands: the estimate runs ahead by at most a
-        // step's prediction over the gain.
+    /// Commanded to walk, it stands: the estimate runs ahead of it by (1 − g) / g
+    /// of one pose's predicted walk and settles there, never starting again.
+    fn lag_of_a_robot_that_stands(cmd: StepCommand) -> (f64, f64) {
         let mut f = PoseFilter::new(0.2);
         let still = Pose::new(1.0, 2.0, 0.0);
-        let mut worst: f64 = 0.0;
-        for k in 0..100 {
+        let mut lags = Vec::new();
+        for k in 0..200 {
             let e = f.update(still, f64::from(k) * 0.1);
-            f.commanded(walk());
-            worst = worst.max((e.x - still.x).hypot(e.y - still.y));
+            f.commanded(cmd);
+            lags.push((e.x - still.x).hypot(e.y - still.y));
         }
-        // One step's prediction is about 0.0102 m; (1 − g) / g of it is 0.041 m.
-        assert!(worst < 0.045, "{worst}");
+        // Never started again: the lag only grows (it would fall to 0).
+        assert!(lags.windows(2).all(|w| w[1] >= w[0] - 1e-12), "{lags:?}");
+        let step = integrate(&still, &cmd, 0.1).0;
+        (lags[199], (step.x - still.x).hypot(step.y - still.y))
+    }
+
+    #[test]
+    fn a_robot_that_walks_otherwise_is_pulled_back_to_its_poses() {
+        let (lag, step) = lag_of_a_robot_that_stands(walk());
+        assert!((lag - 4.0 * step).abs() < 2e-3, "{lag} against {step}");
+        // At its top speed, turning as fast as it may.
+        let top = StepCommand {
+            step_x: 0.08,
+            step_y: 0.0,
+            step_theta: 0.35,
+            period: 0.5,
+        };
+        let (lag, step) = lag_of_a_robot_that_stands(top);
+        assert!(
+            lag < JUMP_M && lag < 4.0 * step + 1e-3,
+            "{lag} against {step}"
+        );
     }
 
     #[test]
@@ -200,18 +224,18 @@ mod tests {
         // Carried 0.3 m: taken as heard.
         assert_eq!(f.update(Pose::new(0.3, 0.0, 0.0), 0.2).x, 0.3);
         f.commanded(StepCommand::stand(0.5));
-        // Turned 0.2 rad at once: as heard.
-        assert_eq!(f.update(Pose::new(0.3, 0.0, 0.2), 0.3).theta, 0.2);
+        // Turned 0.6 rad at once: as heard.
+        assert_eq!(f.update(Pose::new(0.3, 0.0, 0.6), 0.3).theta, 0.6);
         f.commanded(StepCommand::stand(0.5));
         // A second of silence: as heard.
-        assert_eq!(f.update(Pose::new(0.31, 0.0, 0.2), 1.3).x, 0.31);
+        assert_eq!(f.update(Pose::new(0.31, 0.0, 0.6), 1.3).x, 0.31);
         f.commanded(StepCommand::stand(0.5));
         // Back in time: as heard.
-        assert_eq!(f.update(Pose::new(0.32, 0.0, 0.2), 1.0).x, 0.32);
+        assert_eq!(f.update(Pose::new(0.32, 0.0, 0.6), 1.0).x, 0.32);
         // The same stamp again: the same estimate.
-        assert_eq!(f.update(Pose::new(0.5, 0.0, 0.2), 1.0).x, 0.32);
+        assert_eq!(f.update(Pose::new(0.5, 0.0, 0.6), 1.0).x, 0.32);
         // Without a command since, as heard.
-        assert_eq!(f.update(Pose::new(0.321, 0.0, 0.2), 1.1).x, 0.321);
+        assert_eq!(f.update(Pose::new(0.321, 0.0, 0.6), 1.1).x, 0.321);
         // Gain 1: every pose as heard.
         let mut f = PoseFilter::new(1.0);
         f.update(Pose::new(0.0, 0.0, 0.0), 0.0);

@@ -512,16 +512,19 @@ mod tests {
             let cam = spec.camera;
             let radial = Radial::new(&cam);
             let mut worst = 0.0f64;
-            for j in -2..=(cam.height as i32 + 2) * 3 {
-                for i in -2..=(cam.width as i32 + 2) * 3 {
+            // Every third of a pixel over the image and the table's 2 pixels around it.
+            for j in -6..=(cam.height as i32 + 2) * 3 {
+                for i in -6..=(cam.width as i32 + 2) * 3 {
                     let (u, v) = (f64::from(i) / 3.0, f64::from(j) / 3.0);
                     let (a, b) = radial.normalised(u, v);
                     let (c, d) = cam.normalised(u, v);
-                    let fx = cam.intrinsics.fx;
-                    worst = worst.max(((a - c) * fx).abs()).max(((b - d) * fx).abs());
+                    let (fx, fy) = (cam.intrinsics.fx, cam.intrinsics.fy);
+                    worst = worst.max(((a - c) * fx).abs()).max(((b - d) * fy).abs());
                 }
             }
-            assert!(worst < 1e-6, "k1 {k1} k2 {k2}: {worst} px");
+            // Measured: 2.2e-8 px for the default lens, 8.2e-7 px for the strong one.
+            let bound = if (k1, k2) == (-0.05, 0.0) { 1e-7 } else { 1e-6 };
+            assert!(worst < bound, "k1 {k1} k2 {k2}: {worst} px");
         }
     }
 

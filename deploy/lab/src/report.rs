@@ -190,13 +190,13 @@ fn pace_line(v: &Value) -> Option<String> {
         "; robot-steps on a late command {}",
         count("late_commands")
     ));
-    if let (Some(publish), Some(answers)) =
-        (num(p, "/publish_ms_median"), num(p, "/answers_ms_median"))
-    {
+    if let Some(publish) = num(p, "/publish_ms_median") {
         line.push_str(&format!(
-            "; a step (medians): its instant published in {publish:.1} ms, the answers \
-             {answers:.1} ms after"
+            "; a step (medians): its instant published in {publish:.1} ms"
         ));
+        if let Some(answers) = num(p, "/answers_ms_median") {
+            line.push_str(&format!(", the answers {answers:.1} ms after"));
+        }
     }
     Some(line)
 }
@@ -339,6 +339,13 @@ mod tests {
                 "command 0; a step (medians): its instant published in 21.4 ms, the \
                  answers 6.2 ms after"
             ),
+            "{}",
+            lines[1]
+        );
+        v["pace"]["answers_ms_median"] = json!(null);
+        let lines = summarize(&v).expect("summary");
+        assert!(
+            lines[1].ends_with("command 0; a step (medians): its instant published in 21.4 ms"),
             "{}",
             lines[1]
         );
