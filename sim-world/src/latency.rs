@@ -19,7 +19,7 @@
 //! as it arrives (the per-robot keys' pattern), each plus the control steps' own
 //! time.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -708,20 +708,35 @@ pub async fn bench_latency(
                 anyhow::Ok(())
             }
         };
-        // Warm up until the agent answers every robot.
-        let ready = Instant::now() + Duration::from_secs(30);
+        // Warm up until every robot has answered (not necessarily within one
+        // tick: a hundred agent processes starting on two cores are not all
+        // ready at once, and the run counts what is lost), within 30 s and a
+        // second more for each agent process past the first.
+        let wait = Duration::from_secs(30 + hosts.len() as u64 - 1);
+        let ready = Instant::now() + wait;
         loop {
             latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
             sent.lock().map_err(|_| anyhow!("lock"))?.clear();
             publish_references().await?;
             publish(false).await?;
             tokio::time::sleep(period).await;
-            if latencies.lock().map_err(|_| anyhow!("lock"))?.len() >= n {
+            let heard: HashSet<u32> = seen
+                .lock()
+                .map_err(|_| anyhow!("lock"))?
+                .keys()
+                .map(|&(id, _)| id)
+                .collect();
+            if heard.len() >= n {
                 break;
             }
             anyhow::ensure!(
                 Instant::now() < ready,
-                "the agent did not answer within 30 s"
+                "{} of the {n} robots answered within {} s ({} agent processes; their logs \
+                 in {})",
+                heard.len(),
+                wait.as_secs(),
+                hosts.len(),
+                dir.display()
             );
         }
         latencies.lock().map_err(|_| anyhow!("lock"))?.clear();
