@@ -182,7 +182,7 @@ fn pace_line(v: &Value) -> Option<String> {
     let waited = count("steps_waited_past_pace");
     if waited > 0 {
         line.push_str(&format!(
-            "; {waited} of {} steps waited for the lab's answers",
+            "; {waited} of {} steps waited past the pace for the lab's answers",
             count("steps")
         ));
     }
@@ -328,8 +328,8 @@ mod tests {
         let lines = summarize(&v).expect("summary");
         assert_eq!(
             lines[1],
-            "pace: kept 3.32× real time of the requested 4×; 650 of 759 steps waited for \
-             the lab's answers; robot-steps on a late command 0"
+            "pace: kept 3.32× real time of the requested 4×; 650 of 759 steps waited past \
+             the pace for the lab's answers; robot-steps on a late command 0"
         );
         v["pace"]["publish_ms_median"] = json!(21.43);
         v["pace"]["answers_ms_median"] = json!(6.2);
