@@ -321,7 +321,7 @@ impl Robot {
         let command = out
             .map_or(StepCommand::stand(p.step_period), |o| o.command)
             .saturated(p);
-        self.filter.commanded(command);
+        self.filter.commanded(p, command);
         if self.mode != mode {
             self.mode = mode.to_string();
         }

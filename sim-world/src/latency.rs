@@ -38,6 +38,8 @@ use socioform_wire::{
 };
 use zenoh::Wait;
 
+use crate::metrics::quantile;
+
 /// How long one turn of the run, and of each baseline, lasts.
 const SEGMENT_SECONDS: f64 = 2.0;
 /// The classic ping-pong: this many pings over the run, this far apart.
@@ -117,15 +119,6 @@ pub struct LatencyLine {
     /// The Zenoh settings given with `--cfg`, on every session of the run and the
     /// baselines.
     pub zenoh_cfg: Vec<String>,
-}
-
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let k = ((v.len() - 1) as f64 * q).round() as usize;
-    v[k]
 }
 
 /// A loopback peer's configuration, with `extra` Zenoh settings (`KEY:VALUE`, the

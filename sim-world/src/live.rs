@@ -533,8 +533,8 @@ struct PaceLog {
     late: u64,
     /// Per step, the time its instant took to publish; per step every robot
     /// answered, from then until the last answer (ms).
-    publish_ms: Vec<f32>,
-    answers_ms: Vec<f32>,
+    publish_ms: Vec<f64>,
+    answers_ms: Vec<f64>,
 }
 
 impl PaceLog {
@@ -559,12 +559,12 @@ impl PaceLog {
 
     /// A step whose instant took `publish` to publish.
     fn published(&mut self, publish: Duration) {
-        self.publish_ms.push((publish.as_secs_f64() * 1e3) as f32);
+        self.publish_ms.push(publish.as_secs_f64() * 1e3);
     }
 
     /// A step whose answers all came `answers` after its instant was published.
     fn answered(&mut self, answers: Duration) {
-        self.answers_ms.push((answers.as_secs_f64() * 1e3) as f32);
+        self.answers_ms.push(answers.as_secs_f64() * 1e3);
     }
 
     /// One step walked, `late` of its robots on a command older than its instant.
@@ -648,16 +648,10 @@ impl PaceLog {
     }
 }
 
-/// The `q` quantile of durations in ms (nearest rank), to µs; none if there are
-/// none.
-fn quantile_ms(v: &[f32], q: f64) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    let mut v = v.to_vec();
-    v.sort_by(f32::total_cmp);
-    let k = ((v.len() - 1) as f64 * q).round() as usize;
-    Some((f64::from(v[k]) * 1e3).round() / 1e3)
+/// The `q` quantile of durations in ms ([`crate::metrics::quantile`]), to µs;
+/// none if there are none.
+fn quantile_ms(v: &[f64], q: f64) -> Option<f64> {
+    (!v.is_empty()).then(|| (crate::metrics::quantile(&mut v.to_vec(), q) * 1e3).round() / 1e3)
 }
 
 fn keep(world: &World, samples: &mut [Vec<(f64, f64, f64, f64)>]) {

@@ -468,6 +468,16 @@ impl Recorder {
 }
 
 /// Rounds to 6 decimals (micrometres) for stable, readable JSON.
+/// The `q` quantile of `v` by nearest rank (sorting `v`); NaN if it is empty.
+pub fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let k = ((v.len() - 1) as f64 * q).round() as usize;
+    v[k]
+}
+
 pub fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }

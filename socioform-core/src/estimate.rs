@@ -29,6 +29,7 @@
 
 use crate::geometry::{wrap_angle, Pose};
 use crate::walking::{integrate, StepCommand};
+use crate::Params;
 
 /// Longest time between two poses over which the estimate is carried (s).
 pub const GAP_S: f64 = 0.5;
@@ -79,7 +80,7 @@ impl PoseFilter {
         let estimate = match (self.last, self.command) {
             (Some((t0, e)), _) if stamp == t0 => e,
             (Some((t0, e)), Some(cmd)) if self.gain < 1.0 && stamp > t0 && stamp - t0 <= GAP_S => {
-                let (predicted, _) = integrate(&e, &finite_or_stand(cmd), stamp - t0);
+                let (predicted, _) = integrate(&e, &cmd, stamp - t0);
                 let (dx, dy) = (heard.x - predicted.x, heard.y - predicted.y);
                 let dtheta = wrap_angle(heard.theta - predicted.theta);
                 if dx.hypot(dy) > JUMP_M || dtheta.abs() > JUMP_RAD {
@@ -101,20 +102,11 @@ impl PoseFilter {
         estimate
     }
 
-    /// The command decided from the last estimate: what carries it to the next.
-    pub fn commanded(&mut self, cmd: StepCommand) {
-        self.command = Some(cmd);
-    }
-}
-
-/// The command, or standing if any of its numbers is not finite (what the filter
-/// predicts with; the agent only sends finite commands).
-fn finite_or_stand(c: StepCommand) -> StepCommand {
-    let period_ok = c.period.is_finite() && c.period > 0.0;
-    if period_ok && c.step_x.is_finite() && c.step_y.is_finite() && c.step_theta.is_finite() {
-        c
-    } else {
-        StepCommand::stand(if period_ok { c.period } else { 1.0 })
+    /// The command decided from the last estimate: what carries it to the next,
+    /// as a robot walks it ([`StepCommand::saturated`]: within the limits, a stand
+    /// if not finite).
+    pub fn commanded(&mut self, p: &Params, cmd: StepCommand) {
+        self.command = Some(cmd.saturated(p));
     }
 }
 
@@ -152,7 +144,7 @@ mod tests {
                 "{e:?} {p:?}"
             );
             assert!(wrap_angle(e.theta - p.theta).abs() < 1e-12);
-            f.commanded(walk());
+            f.commanded(&Params::paper(), walk());
         }
     }
 
@@ -167,7 +159,7 @@ mod tests {
             let noise = (u(), u());
             let h = Pose::new(p.x + noise.0, p.y + noise.1, p.theta);
             let e = f.update(h, k as f64 * 0.1);
-            f.commanded(walk());
+            f.commanded(&Params::paper(), walk());
             if k >= 20 {
                 heard += noise.0 * noise.0 + noise.1 * noise.1;
                 kept += (e.x - p.x).powi(2) + (e.y - p.y).powi(2);
@@ -186,7 +178,7 @@ mod tests {
         let mut lags = Vec::new();
         for k in 0..200 {
             let e = f.update(still, f64::from(k) * 0.1);
-            f.commanded(cmd);
+            f.commanded(&Params::paper(), cmd);
             lags.push((e.x - still.x).hypot(e.y - still.y));
         }
         // Never started again: the lag only grows (it would fall to 0).
@@ -217,19 +209,19 @@ mod tests {
     fn a_jump_a_gap_or_a_stamp_going_back_starts_the_estimate_again() {
         let mut f = PoseFilter::new(0.2);
         f.update(Pose::new(0.0, 0.0, 0.0), 0.0);
-        f.commanded(StepCommand::stand(0.5));
+        f.commanded(&Params::paper(), StepCommand::stand(0.5));
         let e = f.update(Pose::new(0.01, 0.0, 0.0), 0.1);
         assert!((e.x - 0.002).abs() < 1e-12, "{e:?}");
-        f.commanded(StepCommand::stand(0.5));
+        f.commanded(&Params::paper(), StepCommand::stand(0.5));
         // Carried 0.3 m: taken as heard.
         assert_eq!(f.update(Pose::new(0.3, 0.0, 0.0), 0.2).x, 0.3);
-        f.commanded(StepCommand::stand(0.5));
+        f.commanded(&Params::paper(), StepCommand::stand(0.5));
         // Turned 0.6 rad at once: as heard.
         assert_eq!(f.update(Pose::new(0.3, 0.0, 0.6), 0.3).theta, 0.6);
-        f.commanded(StepCommand::stand(0.5));
+        f.commanded(&Params::paper(), StepCommand::stand(0.5));
         // A second of silence: as heard.
         assert_eq!(f.update(Pose::new(0.31, 0.0, 0.6), 1.3).x, 0.31);
-        f.commanded(StepCommand::stand(0.5));
+        f.commanded(&Params::paper(), StepCommand::stand(0.5));
         // Back in time: as heard.
         assert_eq!(f.update(Pose::new(0.32, 0.0, 0.6), 1.0).x, 0.32);
         // The same stamp again: the same estimate.
@@ -239,7 +231,7 @@ mod tests {
         // Gain 1: every pose as heard.
         let mut f = PoseFilter::new(1.0);
         f.update(Pose::new(0.0, 0.0, 0.0), 0.0);
-        f.commanded(StepCommand::stand(0.5));
+        f.commanded(&Params::paper(), StepCommand::stand(0.5));
         assert_eq!(f.update(Pose::new(0.01, 0.0, 0.0), 0.1).x, 0.01);
         // Non-finite poses and gains.
         let nan = Pose::new(f64::NAN, 0.0, 0.0);

@@ -283,6 +283,10 @@ pub fn bench_with(
         }
     }
     let n = n_err.max(1) as f64;
+    let (render_median, exact_median) = (
+        quantile(&mut render_cpu, 0.5),
+        quantile(&mut exact_cpu, 0.5),
+    );
     let r6 = |x: f64| (x * 1e6).round() / 1e6;
     let r3 = |x: f64| (x * 1e3).round() / 1e3;
     Ok(BenchLine {
@@ -310,11 +314,9 @@ pub fn bench_with(
         window_cpu_ms_median: r3(quantile(&mut window_cpu, 0.5)),
         lost_in_windows: finder.counts.lost,
         recovered_from_rejected: finder.counts.recovered,
-        render_cpu_ms_median: r3(quantile(&mut render_cpu.clone(), 0.5)),
-        render_exact_cpu_ms_median: r3(quantile(&mut exact_cpu.clone(), 0.5)),
-        render_ratio_to_exact: r3(
-            quantile(&mut render_cpu, 0.5) / quantile(&mut exact_cpu, 0.5).max(1e-9)
-        ),
+        render_cpu_ms_median: r3(render_median),
+        render_exact_cpu_ms_median: r3(exact_median),
+        render_ratio_to_exact: r3(render_median / exact_median.max(1e-9)),
         load_average: load_average(),
     })
 }
