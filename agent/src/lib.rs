@@ -12,7 +12,7 @@ use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use socioform_core::consensus::NeighbourError;
+use socioform_core::consensus::{self, NeighbourError};
 use socioform_core::control::{self, Inputs, OtherRobot};
 use socioform_core::estimate::PoseFilter;
 use socioform_core::scenario::Scenario;
@@ -291,7 +291,7 @@ impl Robot {
                 if (stamp - s.stamp).abs() <= t.neighbour {
                     neighbours.push(NeighbourError {
                         weight: a,
-                        error: Vec2::new(s.ex, s.ey),
+                        error: neighbour_error(s, world.poses.get(&j), t),
                     });
                     heard.push(j);
                 }
@@ -355,6 +355,33 @@ impl Robot {
             answers: stamp,
         };
         Decision { state, cmd }
+    }
+}
+
+/// A neighbour's information state r_j − r_j^d for a decision: the error its state
+/// reports, carried to the instant of a newer pose heard of it
+/// (`consensus::error_carried`; within `t.neighbour` of the state). A neighbour
+/// decides on the same instant's poses as this robot and its state comes after, so
+/// without this its term in eq. 8 would lag a control period behind the robot's own.
+/// A state that reports no decision ("waiting", "blind": error 0) is taken as it is.
+pub fn neighbour_error(s: &RobotState, pose: Option<&RobotPose>, t: &Timeouts) -> Vec2 {
+    let reported = Vec2::new(s.ex, s.ey);
+    let decided = matches!(s.mode.as_str(), "tracking" | "degraded" | "holding");
+    match pose {
+        Some(q) if decided && q.stamp > s.stamp && q.stamp - s.stamp <= t.neighbour => {
+            let e = consensus::error_carried(
+                Vec2::new(s.x - s.ex, s.y - s.ey),
+                Vec2::new(s.ix, s.iy),
+                q.stamp - s.stamp,
+                Vec2::new(q.x, q.y),
+            );
+            if e.x.is_finite() && e.y.is_finite() {
+                e
+            } else {
+                reported
+            }
+        }
+        _ => reported,
     }
 }
 
@@ -1547,6 +1574,78 @@ mod tests {
             0,
         );
         assert_eq!(back.state.mode, "tracking");
+    }
+
+    #[test]
+    fn a_neighbours_error_is_carried_to_the_instant_of_its_newest_pose() {
+        let t = Timeouts::default();
+        // Its state of the instant before: at x = 20.0 with r^d at 19.7 (error 0.3),
+        // walking east at 0.1 m/s; seen 0.1 s later at 20.05, where r^d is 19.71.
+        let mut s = state(2, 4.9);
+        s.x = 20.0;
+        s.ix = 0.1;
+        let near = |e: Vec2, x: f64| (e - Vec2::new(x, 0.0)).norm() < 1e-12;
+        let e = neighbour_error(&s, Some(&pose(2, 5.0, 20.05, 0.0)), &t);
+        assert!(near(e, 0.34), "{e}");
+        assert!(
+            near(neighbour_error(&s, None, &t), 0.3),
+            "no pose: as reported"
+        );
+        for older in [4.8, 4.9] {
+            let e = neighbour_error(&s, Some(&pose(2, older, 25.0, 0.0)), &t);
+            assert!(near(e, 0.3), "a pose no newer than the state: {e}");
+        }
+        let far = pose(2, 4.9 + t.neighbour + 0.1, 25.0, 0.0);
+        assert!(
+            near(neighbour_error(&s, Some(&far), &t), 0.3),
+            "beyond the timeout"
+        );
+        for mode in ["waiting", "blind"] {
+            let mut undecided = s.clone();
+            undecided.mode = mode.into();
+            let e = neighbour_error(&undecided, Some(&pose(2, 5.0, 20.05, 0.0)), &t);
+            assert!(near(e, 0.3), "{mode}: as reported");
+        }
+        let mut broken = s.clone();
+        broken.ix = f64::MAX;
+        let e = neighbour_error(&broken, Some(&pose(2, 5.0, -f64::MAX, 0.0)), &t);
+        assert!(near(e, 0.3), "not finite: as reported, {e}");
+
+        // A decision takes the carried error: the same as from a state of the
+        // robot's own instant that reports it.
+        let mut r = robot();
+        r.reference = Some(reference(5.0));
+        let mut lagging = World::default();
+        lagging.states.insert(2, s.clone());
+        lagging.poses.insert(2, pose(2, 5.0, 20.05, 0.0));
+        let mut current = World::default();
+        let mut now = s.clone();
+        now.stamp = 5.0;
+        now.x = 20.05;
+        now.ex = 0.34;
+        current.states.insert(2, now);
+        current.poses.insert(2, pose(2, 5.0, 20.05, 0.0));
+        // Off its reference sideways, so that the neighbour's error turns the
+        // command, not only lengthens it past the top speed.
+        let own = pose(1, 5.0, 1.0, 0.5);
+        let a = r
+            .clone()
+            .decide(&Params::paper(), &lagging, &own, 5.0, &t, 0);
+        let b = r
+            .clone()
+            .decide(&Params::paper(), &current, &own, 5.0, &t, 0);
+        assert!(
+            (a.state.vx - b.state.vx).abs() < 1e-12 && (a.state.vy - b.state.vy).abs() < 1e-12,
+            "{:?} against {:?}",
+            (a.state.vx, a.state.vy),
+            (b.state.vx, b.state.vy)
+        );
+        lagging.poses.remove(&2);
+        let c = r.decide(&Params::paper(), &lagging, &own, 5.0, &t, 0);
+        assert!(
+            (c.state.vx - a.state.vx).abs() > 1e-3,
+            "the lagging error differs"
+        );
     }
 
     #[test]

@@ -29,6 +29,21 @@ pub fn consensus_term(
     reference_velocity - own_error * alpha - sum
 }
 
+/// A neighbour's information state r_j − r_j^d at a later instant than the one its
+/// last state reports: `position`, where it was seen `elapsed` seconds after that
+/// state, less its reference carried forward at its plan ṙ_j^d from
+/// `reference`, the r_j^d of that state.
+///
+/// A neighbour's state crosses the network after the decision it reports, so a robot
+/// deciding on one instant's poses hears the states of the instant before; with the
+/// state's error as it is, every neighbour's term in eq. 8 lags a control period
+/// behind the robot's own, and the sum, weighted by every neighbour, swings (three
+/// times the turn reversals of the in-process run in the 100-robot hall). The pose
+/// heard of the neighbour at the robot's own instant brings its term to that instant.
+pub fn error_carried(reference: Vec2, plan: Vec2, elapsed: f64, position: Vec2) -> Vec2 {
+    position - (reference + plan * elapsed)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,6 +73,27 @@ mod tests {
         }];
         let u = consensus_term(0.5, Vec2::zeros(), Vec2::zeros(), &n);
         assert!(u.y > 0.0 && u.x.abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_neighbours_error_is_carried_to_the_instant_it_was_seen_at() {
+        // Its state: at (1.0, 2.0) with r^d at (0.9, 2.0), walking east at 0.1 m/s.
+        // Seen 0.1 s later at (1.05, 2.0): r^d has moved on to (0.91, 2.0).
+        let e = error_carried(
+            Vec2::new(0.9, 2.0),
+            Vec2::new(0.1, 0.0),
+            0.1,
+            Vec2::new(1.05, 2.0),
+        );
+        assert!((e - Vec2::new(0.14, 0.0)).norm() < 1e-12, "{e}");
+        // Seen at the state's own instant, where the state put it: its own error.
+        let same = error_carried(
+            Vec2::new(0.9, 2.0),
+            Vec2::new(0.1, 0.0),
+            0.0,
+            Vec2::new(1.0, 2.0),
+        );
+        assert!((same - Vec2::new(0.1, 0.0)).norm() < 1e-12, "{same}");
     }
 
     #[test]
