@@ -291,7 +291,13 @@ impl Robot {
                 if (stamp - s.stamp).abs() <= t.neighbour {
                     neighbours.push(NeighbourError {
                         weight: a,
-                        error: neighbour_error(s, world.poses.get(&j), t),
+                        error: neighbour_error(
+                            s,
+                            world.poses.get(&j),
+                            stamp,
+                            self.filter.gain(),
+                            t,
+                        ),
                     });
                     heard.push(j);
                 }
@@ -358,22 +364,45 @@ impl Robot {
     }
 }
 
-/// A neighbour's information state r_j − r_j^d for a decision: the error its state
-/// reports, carried to the instant of a newer pose heard of it
-/// (`consensus::error_carried`; within `t.neighbour` of the state). A neighbour
-/// decides on the same instant's poses as this robot and its state comes after, so
-/// without this its term in eq. 8 would lag a control period behind the robot's own.
-/// A state that reports no decision ("waiting", "blind": error 0) is taken as it is.
-pub fn neighbour_error(s: &RobotState, pose: Option<&RobotPose>, t: &Timeouts) -> Vec2 {
+/// A neighbour's information state r_j − r_j^d for a decision on the poses of
+/// instant `stamp`: the error its state reports, carried to the instant of a newer
+/// pose heard of it, up to `stamp` (`consensus::error_carried`, at the position
+/// `consensus::neighbour_position` makes of its state's and that pose's, taking
+/// `gain` of the pose, the robot's own `--pose-gain`; within `t.neighbour` of the
+/// state). A neighbour decides on the same instant's poses as this robot and its
+/// state usually comes after, so without this its term in eq. 8 would lag a
+/// control period behind the robot's own. A pose of a later instant than the
+/// decision's (per-robot pose keys heard in a burst) is not carried to, and a state
+/// that reports no decision ("waiting", "blind": error 0) is taken as it is.
+pub fn neighbour_error(
+    s: &RobotState,
+    pose: Option<&RobotPose>,
+    stamp: f64,
+    gain: f64,
+    t: &Timeouts,
+) -> Vec2 {
     let reported = Vec2::new(s.ex, s.ey);
     let decided = matches!(s.mode.as_str(), "tracking" | "degraded" | "holding");
     match pose {
-        Some(q) if decided && q.stamp > s.stamp && q.stamp - s.stamp <= t.neighbour => {
+        Some(q)
+            if decided
+                && q.stamp > s.stamp
+                && q.stamp <= stamp
+                && q.stamp - s.stamp <= t.neighbour =>
+        {
+            let elapsed = q.stamp - s.stamp;
+            let position = consensus::neighbour_position(
+                Vec2::new(s.x, s.y),
+                Vec2::new(q.vx, q.vy),
+                elapsed,
+                Vec2::new(q.x, q.y),
+                gain,
+            );
             let e = consensus::error_carried(
                 Vec2::new(s.x - s.ex, s.y - s.ey),
                 Vec2::new(s.ix, s.iy),
-                q.stamp - s.stamp,
-                Vec2::new(q.x, q.y),
+                elapsed,
+                position,
             );
             if e.x.is_finite() && e.y.is_finite() {
                 e
@@ -1585,30 +1614,52 @@ mod tests {
         s.x = 20.0;
         s.ix = 0.1;
         let near = |e: Vec2, x: f64| (e - Vec2::new(x, 0.0)).norm() < 1e-12;
-        let e = neighbour_error(&s, Some(&pose(2, 5.0, 20.05, 0.0)), &t);
+        let e = neighbour_error(&s, Some(&pose(2, 5.0, 20.05, 0.0)), 5.0, 1.0, &t);
         assert!(near(e, 0.34), "{e}");
         assert!(
-            near(neighbour_error(&s, None, &t), 0.3),
+            near(neighbour_error(&s, None, 5.0, 1.0, &t), 0.3),
             "no pose: as reported"
         );
         for older in [4.8, 4.9] {
-            let e = neighbour_error(&s, Some(&pose(2, older, 25.0, 0.0)), &t);
+            let e = neighbour_error(&s, Some(&pose(2, older, 25.0, 0.0)), 5.0, 1.0, &t);
             assert!(near(e, 0.3), "a pose no newer than the state: {e}");
         }
         let far = pose(2, 4.9 + t.neighbour + 0.1, 25.0, 0.0);
         assert!(
-            near(neighbour_error(&s, Some(&far), &t), 0.3),
+            near(neighbour_error(&s, Some(&far), far.stamp, 1.0, &t), 0.3),
             "beyond the timeout"
         );
         for mode in ["waiting", "blind"] {
             let mut undecided = s.clone();
             undecided.mode = mode.into();
-            let e = neighbour_error(&undecided, Some(&pose(2, 5.0, 20.05, 0.0)), &t);
+            let e = neighbour_error(&undecided, Some(&pose(2, 5.0, 20.05, 0.0)), 5.0, 1.0, &t);
             assert!(near(e, 0.3), "{mode}: as reported");
         }
+        // At a gain below 1 the position is the state's carried at the velocity
+        // heard, moved that much of the way to the pose: here the pose heard says
+        // it walks at 0.3 m/s, so it is predicted at 20.03, and at gain 0.2 taken
+        // at 20.034 (r^d 19.71: error 0.324).
+        let mut walking = pose(2, 5.0, 20.05, 0.0);
+        walking.vx = 0.3;
+        let e = neighbour_error(&s, Some(&walking), 5.0, 0.2, &t);
+        assert!(near(e, 0.324), "gain 0.2: {e}");
+        // Of a later instant than the one decided on: not carried to.
+        let ahead = neighbour_error(&s, Some(&pose(2, 5.1, 20.06, 0.0)), 5.0, 1.0, &t);
+        assert!(near(ahead, 0.3), "a pose ahead of the decision's: {ahead}");
+        // Degraded (a neighbour that misses one of its own) decided too.
+        let mut degraded = s.clone();
+        degraded.mode = "degraded".into();
+        let e = neighbour_error(&degraded, Some(&pose(2, 5.0, 20.05, 0.0)), 5.0, 1.0, &t);
+        assert!(near(e, 0.34), "degraded: {e}");
+        // Holding its reference still (ṙ^d = 0, published as ix = 0): r^d stays.
+        let mut holding = s.clone();
+        holding.mode = "holding".into();
+        holding.ix = 0.0;
+        let e = neighbour_error(&holding, Some(&pose(2, 5.0, 20.05, 0.0)), 5.0, 1.0, &t);
+        assert!(near(e, 0.35), "holding: {e}");
         let mut broken = s.clone();
         broken.ix = f64::MAX;
-        let e = neighbour_error(&broken, Some(&pose(2, 5.0, -f64::MAX, 0.0)), &t);
+        let e = neighbour_error(&broken, Some(&pose(2, 5.0, -f64::MAX, 0.0)), 5.0, 1.0, &t);
         assert!(near(e, 0.3), "not finite: as reported, {e}");
 
         // A decision takes the carried error: the same as from a state of the

@@ -44,6 +44,25 @@ pub fn error_carried(reference: Vec2, plan: Vec2, elapsed: f64, position: Vec2) 
     position - (reference + plan * elapsed)
 }
 
+/// Where a neighbour is `elapsed` seconds after its last state, for
+/// [`error_carried`]: the position that state reports (its own estimate) carried
+/// forward at `velocity`, the velocity heard with its newest pose, then moved `gain`
+/// of the way toward that pose, `heard` (as a robot's own estimate takes a pose:
+/// `estimate`). With `gain` 1 it is the pose heard. A localizer's noise on that
+/// pose would otherwise enter eq. 8 whole, once per neighbour (nine times in a
+/// formation of ten): measured over Zenoh on hall-100 with 0.7 mm of noise, 13 910
+/// turn reversals with the pose as heard against 3606 at gain 0.2.
+pub fn neighbour_position(
+    reported: Vec2,
+    velocity: Vec2,
+    elapsed: f64,
+    heard: Vec2,
+    gain: f64,
+) -> Vec2 {
+    let predicted = reported + velocity * elapsed;
+    predicted + (heard - predicted) * gain
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -94,6 +113,27 @@ mod tests {
             Vec2::new(1.0, 2.0),
         );
         assert!((same - Vec2::new(0.1, 0.0)).norm() < 1e-12, "{same}");
+    }
+
+    #[test]
+    fn a_neighbours_position_takes_the_gain_of_its_pose_into_the_prediction() {
+        // Reported at (1, 2), heard walking east at 0.1 m/s, 0.1 s later, at (1.02, 2).
+        let at = |gain| {
+            neighbour_position(
+                Vec2::new(1.0, 2.0),
+                Vec2::new(0.1, 0.0),
+                0.1,
+                Vec2::new(1.02, 2.0),
+                gain,
+            )
+        };
+        assert!((at(1.0) - Vec2::new(1.02, 2.0)).norm() < 1e-12, "as heard");
+        assert!((at(0.0) - Vec2::new(1.01, 2.0)).norm() < 1e-12, "predicted");
+        assert!(
+            (at(0.2) - Vec2::new(1.012, 2.0)).norm() < 1e-12,
+            "{}",
+            at(0.2)
+        );
     }
 
     #[test]

@@ -136,13 +136,15 @@ pub struct RobotState {
     pub x: f64,
     pub y: f64,
     pub theta: f64,
-    /// r_i − r_i^d.
+    /// r_i − r_i^d, so that `x − ex, y − ey` is the reference r_i^d the step
+    /// tracked (a neighbour carries it forward at `ix, iy` to a newer pose of this
+    /// robot); 0 when the state reports no decision ("waiting", "blind").
     pub ex: f64,
     pub ey: f64,
     /// The velocity the step follows (u_i after the safety layer).
     pub vx: f64,
     pub vy: f64,
-    /// The robot's plan: the velocity of its reference, ṙ_i^d.
+    /// The robot's plan: the velocity of its reference, ṙ_i^d (0 while "holding").
     pub ix: f64,
     pub iy: f64,
     /// "tracking", "holding", "blind", "degraded", "waiting".
