@@ -1412,13 +1412,7 @@ mod tests {
         r.reference = Some(reference(0.0));
         let first = r.decide(&p, &World::default(), &pose(1, 0.0, 0.0, 0.0), 0.0, &t, 0);
         assert_eq!((first.state.x, first.state.y), (0.0, 0.0));
-        let c = &first.cmd;
-        let walked = StepCommand {
-            step_x: c.step_x,
-            step_y: c.step_y,
-            step_theta: c.step_theta,
-            period: c.period,
-        };
+        let walked = first.cmd.step();
         assert!(walked.step_x > 0.0, "{walked:?}");
         let (predicted, _) =
             socioform_core::walking::integrate(&Pose::new(0.0, 0.0, 0.0), &walked, 0.1);

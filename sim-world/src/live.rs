@@ -438,13 +438,7 @@ pub async fn run_live(
                         }
                     }
                     match g.cmds.get(&id) {
-                        Some(c) if t - c.answers <= opts.cmd_timeout => StepCommand {
-                            step_x: c.step_x,
-                            step_y: c.step_y,
-                            step_theta: c.step_theta,
-                            period: c.period,
-                        }
-                        .saturated(&params),
+                        Some(c) if t - c.answers <= opts.cmd_timeout => c.step().saturated(&params),
                         _ => StepCommand::stand(params.step_period),
                     }
                 })

@@ -467,7 +467,6 @@ impl Recorder {
     }
 }
 
-/// Rounds to 6 decimals (micrometres) for stable, readable JSON.
 /// The `q` quantile of `v` by nearest rank (sorting `v`); NaN if it is empty.
 pub fn quantile(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
@@ -478,6 +477,7 @@ pub fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[k]
 }
 
+/// Rounds to 6 decimals (micrometres) for stable, readable JSON.
 pub fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }

@@ -180,6 +180,19 @@ pub struct StepCmd {
 }
 message!(StepCmd, "step-cmd", [step_x, step_y, step_theta, period]);
 impl StepCmd {
+    /// The step it carries, as the core's walking model takes it (not yet
+    /// saturated: a robot bridge applies [`StepCommand::saturated`]).
+    ///
+    /// [`StepCommand::saturated`]: socioform_core::walking::StepCommand::saturated
+    pub fn step(&self) -> socioform_core::walking::StepCommand {
+        socioform_core::walking::StepCommand {
+            step_x: self.step_x,
+            step_y: self.step_y,
+            step_theta: self.step_theta,
+            period: self.period,
+        }
+    }
+
     fn extra_check(&self) -> Result<(), WireError> {
         // A stamp, bounded as stamps are (wall time is about 2e9 s).
         bounded("answers", self.answers, crate::codec::MAX_ABS_STAMP)?;
@@ -474,6 +487,20 @@ mod batch_tests {
             period: 0.5,
             answers: 2.0,
         }
+    }
+
+    #[test]
+    fn a_command_carries_its_step() {
+        let c = StepCmd {
+            step_y: -0.02,
+            step_theta: 0.1,
+            ..cmd(3)
+        };
+        let s = c.step();
+        assert_eq!(
+            (s.step_x, s.step_y, s.step_theta, s.period),
+            (0.05, -0.02, 0.1, 0.5)
+        );
     }
 
     fn batch(robots: Vec<RobotPose>) -> PoseBatch {
