@@ -2,7 +2,9 @@
 //! bench-latency`): this process publishes, at a rate, the poses of N robots as
 //! the lab's localizer does (the instant in one `<ns>/vlm/poses` message, then each
 //! pose on its own key) and a reference for each; one `agent --ids 1-N` process
-//! (or one per K robots, `--robots-per-agent K`, as `lab up` groups them)
+//! (or one per K robots, `--robots-per-agent K`, as `lab up` groups them;
+//! the robots alone, or in formations of `--formation K` that hear each other's
+//! states as the lab's do)
 //! answers each pose with a command (its batch on `<ns>/agent/<host>/cmds`, then
 //! each on `<ns>/robot/<id>/cmd` 2 ms later; an agent of one robot puts only the
 //! latter); the latency is the time from publishing a pose until the
@@ -53,6 +55,10 @@ pub struct LatencyLine {
     /// The agent processes that host the robots (`--robots-per-agent`; one by
     /// default).
     pub agent_processes: usize,
+    /// Robots to a formation (`--formation`): 1, each robot alone with no
+    /// neighbours; more, formations laid out as the lab's hall-100, each robot
+    /// hearing its mates' states and carrying their errors into eq. 8.
+    pub formation: usize,
     pub rate_hz: f64,
     /// The turns the run and each baseline took (see `SEGMENT_SECONDS`).
     pub segments: usize,
@@ -113,6 +119,9 @@ pub struct LatencyLine {
     /// subscribes to them as sim-world does, so the agent's states travel as in
     /// the lab.
     pub states_heard: u64,
+    /// Of `states_heard`, those that name a neighbour heard (`neighbours_heard`):
+    /// with formations, the agents decided on their mates' states.
+    pub states_with_neighbours: u64,
     /// Of `samples`, those whose command also came on the robot's own key
     /// (`<ns>/robot/<id>/cmd`), which the agent puts after its batch.
     pub copied_to_own_key: usize,
@@ -423,33 +432,80 @@ fn rss_mib(pid: u32) -> f64 {
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
-/// The poses of [`row_scenario`]'s robots at `stamp`, where the bench puts them.
-fn row_poses(n: usize, stamp: f64) -> Vec<RobotPose> {
-    (1..=n as u32)
-        .map(|id| RobotPose {
-            schema: SCHEMA,
-            stamp,
-            id,
-            x: 0.0,
-            y: 2.0 * id as f64,
-            theta: 0.0,
-            vx: 0.1,
-            vy: 0.0,
-            quality: 1.0,
+/// Where the benchmark's robot `id` stands (1-based) with `formation` robots to a
+/// formation: lone robots (`formation` 1) in a row 2 m apart, beyond each other's
+/// reach; formations as the lab's hall-100 lays them out, two across and 0.8 m
+/// apart, one lane of 2.2 m each, so that each robot hears its mates' states and
+/// sees them within its interaction radius, as in the lab.
+fn layout(id: usize, formation: usize) -> (f64, f64) {
+    if formation <= 1 {
+        return (0.0, 2.0 * id as f64);
+    }
+    let (g, m) = ((id - 1) / formation, (id - 1) % formation);
+    (-0.8 * (m / 2) as f64, 2.2 * g as f64 + 0.8 * (m % 2) as f64)
+}
+
+/// The group (virtual center) of robot `id`.
+fn group_of(id: usize, formation: usize) -> String {
+    format!("g{}", (id - 1) / formation.max(1) + 1)
+}
+
+/// The poses of [`bench_scenario`]'s robots at `stamp`: every robot stands at its
+/// start, where [`bench_reference`] puts its reference too, both with the
+/// formation's velocity.
+fn bench_poses(n: usize, formation: usize, stamp: f64) -> Vec<RobotPose> {
+    (1..=n)
+        .map(|id| {
+            let (x, y) = layout(id, formation);
+            RobotPose {
+                schema: SCHEMA,
+                stamp,
+                id: id as u32,
+                x,
+                y,
+                theta: 0.0,
+                vx: 0.1,
+                vy: 0.0,
+                quality: 1.0,
+            }
         })
         .collect()
 }
 
-/// A scenario of `n` lone robots in a row, 2 m apart, walking +x.
-fn row_scenario(n: usize) -> String {
+/// The reference the bench puts for robot `id` at `stamp`: its start, with the
+/// velocity of a formation walking +x.
+fn bench_reference(id: usize, formation: usize, stamp: f64) -> Reference {
+    let (x, y) = layout(id, formation);
+    Reference {
+        schema: SCHEMA,
+        stamp,
+        group: group_of(id, formation),
+        id: id as u32,
+        x,
+        y,
+        vx: 0.1,
+        vy: 0.0,
+    }
+}
+
+/// A scenario of `n` robots walking +x in formations of `formation` (the last one
+/// may be smaller), each fully connected (the scenario format's default), laid out
+/// by [`layout`].
+fn bench_scenario(n: usize, formation: usize) -> String {
     let mut s = String::from("name = \"latency\"\nduration = 1000.0\n");
     for i in 1..=n {
+        let (x, y) = layout(i, formation);
+        s.push_str(&format!("[[robots]]\nid = {i}\nstart = [{x:.2}, {y:.2}]\n"));
+    }
+    let k = formation.max(1);
+    for first in (1..=n).step_by(k) {
+        let members: Vec<String> = (first..=(first + k - 1).min(n))
+            .map(|i| i.to_string())
+            .collect();
         s.push_str(&format!(
-            "[[robots]]\nid = {i}\nstart = [0.0, {}]\n",
-            2.0 * i as f64
-        ));
-        s.push_str(&format!(
-            "[[groups]]\nname = \"r{i}\"\nmembers = [{i}]\nspeed = 0.1\ntravel = [[100.0, 0.0]]\n"
+            "[[groups]]\nname = \"{}\"\nmembers = [{}]\nspeed = 0.1\ntravel = [[100.0, 0.0]]\n",
+            group_of(first, formation),
+            members.join(", ")
         ));
     }
     s
@@ -516,10 +572,12 @@ impl Drop for Agent {
 }
 
 /// Runs the benchmark for each robot count, its robots hosted by one agent
-/// process, or by one per `per_agent` robots.
+/// process, or by one per `per_agent` robots, in formations of `formation` robots
+/// (1: each robot alone, with no neighbours).
 pub async fn bench_latency(
     counts: &[usize],
     per_agent: Option<usize>,
+    formation: usize,
     rate_hz: f64,
     seconds: f64,
     agent_bin: &Path,
@@ -537,7 +595,7 @@ pub async fn bench_latency(
             std::env::temp_dir().join(format!("socioform-latency-{}-{n}", std::process::id()));
         std::fs::create_dir_all(&dir)?;
         let scenario_path = dir.join("latency.toml");
-        let text = row_scenario(n);
+        let text = bench_scenario(n, formation);
         Scenario::from_toml_str(&text, "latency.toml").map_err(|e| anyhow!("{e}"))?;
         std::fs::write(&scenario_path, &text)?;
         let port = free_port()?;
@@ -609,10 +667,14 @@ pub async fn bench_latency(
             .await?;
         // sim-world also hears every robot's state (it records their modes).
         let states = Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let with_neighbours = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let _state_sub = {
-            let states = states.clone();
-            bus.subscribe::<RobotState, _>(&keys.robot_state_all(), move |_, _| {
+            let (states, with_neighbours) = (states.clone(), with_neighbours.clone());
+            bus.subscribe::<RobotState, _>(&keys.robot_state_all(), move |_, s| {
                 states.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if !s.neighbours_heard.is_empty() {
+                    with_neighbours.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
             })
             .await?
         };
@@ -643,9 +705,11 @@ pub async fn bench_latency(
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         // Publishers declared once per key, as sim-world and virtual-center do.
         let mut publishers = Vec::with_capacity(n);
-        for id in 1..=n as u32 {
-            let r = bus.publisher(&keys.vc_ref(&format!("r{id}"), id)).await?;
-            let p = bus.publisher(&keys.robot_pose(id)).await?;
+        for id in 1..=n {
+            let r = bus
+                .publisher(&keys.vc_ref(&group_of(id, formation), id as u32))
+                .await?;
+            let p = bus.publisher(&keys.robot_pose(id as u32)).await?;
             publishers.push((r, p));
         }
         let publishers = Arc::new(publishers);
@@ -662,7 +726,7 @@ pub async fn bench_latency(
             );
             async move {
                 let stamp = wall_now();
-                let poses = row_poses(publishers.len(), stamp);
+                let poses = bench_poses(publishers.len(), formation, stamp);
                 for batch in PoseBatch::split(stamp, &poses, &[]) {
                     if !warm {
                         if let Ok(mut g) = sent.lock() {
@@ -685,18 +749,8 @@ pub async fn bench_latency(
             async move {
                 let stamp = wall_now();
                 for (k, (ref_pub, _)) in publishers.iter().enumerate() {
-                    let id = k as u32 + 1;
-                    let r = Reference {
-                        schema: SCHEMA,
-                        stamp,
-                        group: format!("r{id}"),
-                        id,
-                        x: 0.0,
-                        y: 2.0 * id as f64,
-                        vx: 0.1,
-                        vy: 0.0,
-                    };
-                    bus.send(ref_pub, &r).await?;
+                    bus.send(ref_pub, &bench_reference(k + 1, formation, stamp))
+                        .await?;
                 }
                 anyhow::Ok(())
             }
@@ -736,7 +790,7 @@ pub async fn bench_latency(
         sent.lock().map_err(|_| anyhow!("lock"))?.clear();
         by_batch.store(0, std::sync::atomic::Ordering::Relaxed);
         seen.lock().map_err(|_| anyhow!("lock"))?.clear();
-        let poses = row_poses(n, wall_now());
+        let poses = bench_poses(n, formation, wall_now());
         let pose_batch_bytes = PoseBatch::split(poses[0].stamp, &poses, &[])
             .iter()
             .map(|b| encode(b).len())
@@ -808,6 +862,7 @@ pub async fn bench_latency(
             bench: "latency",
             robots: n,
             agent_processes: hosts.len(),
+            formation,
             rate_hz,
             segments,
             samples: l.len(),
@@ -836,6 +891,7 @@ pub async fn bench_latency(
             // Each turn publishes one tick more than it records.
             agent_cpu_ms_per_tick: r(agent_cpu / (ticks + segments) as f64),
             states_heard: states.load(std::sync::atomic::Ordering::Relaxed),
+            states_with_neighbours: with_neighbours.load(std::sync::atomic::Ordering::Relaxed),
             copied_to_own_key: seen
                 .lock()
                 .map_err(|_| anyhow!("lock"))?
@@ -847,4 +903,59 @@ pub async fn bench_latency(
         tracing::debug!(log = %dir.display(), "agent log kept");
     }
     Ok(lines)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formations_are_laid_out_connected_and_apart() {
+        // Five robots in formations of two: groups {1, 2}, {3, 4}, {5}.
+        let s = Scenario::from_toml_str(&bench_scenario(5, 2), "latency.toml").expect("parses");
+        let groups: Vec<(String, usize)> = s
+            .groups
+            .iter()
+            .map(|g| (g.name.clone(), g.members.len()))
+            .collect();
+        assert_eq!(
+            groups,
+            [
+                ("g1".to_string(), 2),
+                ("g2".to_string(), 2),
+                ("g3".to_string(), 1)
+            ]
+        );
+        let degree: Vec<usize> = s.neighbours.iter().map(Vec::len).collect();
+        assert_eq!(degree, [1, 1, 1, 1, 0], "each fully connected");
+        for (k, r) in s.robots.iter().enumerate() {
+            let id = k + 1;
+            assert_eq!(r.id as usize, id);
+            let (x, y) = layout(id, 2);
+            assert!(
+                (r.start.position() - Vec2::new(x, y)).norm() < 1e-9,
+                "R{id} at its place"
+            );
+            let reference = bench_reference(id, 2, 0.0);
+            assert_eq!(reference.group, group_of(id, 2), "R{id}'s group");
+        }
+        // Mates 0.8 m apart, within each other's reach; no two bodies closer.
+        let places: Vec<(f64, f64)> = (1..=20).map(|id| layout(id, 10)).collect();
+        let closest = places
+            .iter()
+            .enumerate()
+            .flat_map(|(i, a)| {
+                places[i + 1..]
+                    .iter()
+                    .map(move |b| (a.0 - b.0).hypot(a.1 - b.1))
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!((closest - 0.8).abs() < 1e-9, "closest pair {closest} m");
+        let p = &s.params;
+        assert!(0.8 < p.interaction_radius(), "mates see each other");
+        // Alone, 2 m apart with no neighbours, as before formations.
+        let alone = Scenario::from_toml_str(&bench_scenario(3, 1), "latency.toml").expect("parses");
+        assert!(alone.neighbours.iter().all(Vec::is_empty));
+        assert_eq!(layout(3, 1), (0.0, 6.0));
+    }
 }

@@ -142,6 +142,12 @@ enum Command {
         /// 1 is one process per robot, as `lab up` starts a few robots
         #[arg(long, value_name = "K", value_parser = clap::value_parser!(u32).range(1..=1000))]
         robots_per_agent: Option<u32>,
+        /// Robots to a formation: 1, each robot alone with no neighbours; more,
+        /// formations laid out as hall-100's (two across, 0.8 m apart), each fully
+        /// connected, so that every decision takes its mates' states into eq. 8
+        #[arg(long, value_name = "K", default_value_t = 1,
+              value_parser = clap::value_parser!(u32).range(1..=1000))]
+        formation: u32,
         /// Poses per second per robot
         #[arg(long, default_value_t = 10.0)]
         rate: f64,
@@ -416,6 +422,7 @@ fn main() -> ExitCode {
         Command::BenchLatency {
             robots,
             robots_per_agent,
+            formation,
             rate,
             seconds,
             agent,
@@ -434,6 +441,7 @@ fn main() -> ExitCode {
                     r = sim_world::latency::bench_latency(
                         &robots,
                         robots_per_agent.map(|k| k as usize),
+                        formation as usize,
                         rate,
                         seconds,
                         &agent,

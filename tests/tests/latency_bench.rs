@@ -71,6 +71,12 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
         int("states_heard") > 0,
         "the bench hears the agent's states as sim-world does: {v}"
     );
+    assert_eq!(int("formation"), 1, "robots alone by default: {v}");
+    assert_eq!(
+        int("states_with_neighbours"),
+        0,
+        "a robot alone hears no neighbour: {v}"
+    );
     // The per-robot copies of the batched commands still come (COPY_DEFER later).
     assert_eq!(
         int("copied_to_own_key"),
@@ -120,6 +126,35 @@ fn bench_latency_runs_one_agent_process_per_robot() {
     let (one, all) = (num("agent_rss_mib"), num("agent_rss_mib_total"));
     assert!(one > 0.0 && all > one, "two processes' memory: {v}");
     assert!(int("states_heard") > 0, "{v}");
+}
+
+/// With `--formation K` the robots walk in formations of K as the lab's do, and
+/// each decision takes its mates' states: every robot's states come to name the
+/// mate it heard.
+#[test]
+fn bench_latency_formations_decide_on_their_mates_states() {
+    let robots = 4;
+    let out = Command::new(socioform_tests::binary("sim-world"))
+        .args(["bench-latency", "--robots", &robots.to_string()])
+        .args(["--formation", "2", "--rate", "10", "--seconds", "2"])
+        .output()
+        .expect("run sim-world bench-latency");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "bench-latency failed: {stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON line");
+    let int = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
+    assert_eq!(int("formation"), 2, "{v}");
+    let (samples, lost) = (int("samples"), int("lost"));
+    assert_eq!(samples + lost, 20 * robots, "every registered pose: {v}");
+    assert!(lost * 10 <= samples + lost, "most poses answered: {v}");
+    // The first decisions may come before a mate's first state; every later one
+    // hears it (the neighbour timeout outlasts the baselines' turns).
+    let (states, with) = (int("states_heard"), int("states_with_neighbours"));
+    assert!(
+        with > 0 && with + 4 * robots >= states,
+        "states that heard a mate, {with} of {states}: {v}"
+    );
 }
 
 /// A group size of 0 is refused before anything starts.
