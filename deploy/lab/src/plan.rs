@@ -459,19 +459,24 @@ mod tests {
             args(&specs[0]),
             "run --scenario s.toml --out out/x --live --time-scale 1 --localization truth \
              --listen tcp/127.0.0.1:7447 --cfg scouting/gossip/autoconnect:[] \
+             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
              --no-multicast-scouting --namespace socioform"
         );
         assert_eq!(
             args(&specs[1]),
             "--scenario s.toml --connect tcp/127.0.0.1:7447 --listen tcp/127.0.0.1:7450 \
-             --cfg scouting/gossip/autoconnect:[] --no-multicast-scouting --namespace socioform"
+             --cfg scouting/gossip/autoconnect:[] \
+             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
+             --no-multicast-scouting --namespace socioform"
         );
         assert_eq!(specs[4].program, PathBuf::from("/b/agent"));
         assert_eq!(
             args(&specs[4]),
             "--scenario s.toml --id 7 --connect tcp/127.0.0.1:7447 --connect tcp/127.0.0.1:7450 \
              --connect tcp/127.0.0.1:7451 --connect tcp/127.0.0.1:7452 --listen tcp/127.0.0.1:7453 \
-             --cfg scouting/gossip/autoconnect:[] --no-multicast-scouting --namespace socioform"
+             --cfg scouting/gossip/autoconnect:[] \
+             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
+             --no-multicast-scouting --namespace socioform"
         );
     }
 
@@ -499,14 +504,18 @@ mod tests {
             args(&specs[0]),
             "run --scenario s.toml --out out/x --live --time-scale 2.5 --pose-noise-m 0.01 \
              --localization vision --listen tcp/127.0.0.1:9000 \
-             --cfg scouting/gossip/autoconnect:[] --no-multicast-scouting \
+             --cfg scouting/gossip/autoconnect:[] \
+             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
+             --no-multicast-scouting \
              --namespace lab/a --cfg transport/link/tx/lease:2000"
         );
         assert_eq!(
             args(&specs[2]),
             "--scenario s.toml --source zenoh --connect tcp/127.0.0.1:9000 \
              --connect tcp/127.0.0.1:9001 --listen tcp/127.0.0.1:9002 \
-             --cfg scouting/gossip/autoconnect:[] --no-multicast-scouting \
+             --cfg scouting/gossip/autoconnect:[] \
+             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
+             --no-multicast-scouting \
              --namespace lab/a --cfg transport/link/tx/lease:2000"
         );
         assert_eq!(
@@ -514,6 +523,7 @@ mod tests {
             "--scenario s.toml --id 1 --connect tcp/127.0.0.1:9000 \
              --connect tcp/127.0.0.1:9001 --connect tcp/127.0.0.1:9002 \
              --listen tcp/127.0.0.1:9003 --cfg scouting/gossip/autoconnect:[] \
+             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
              --no-multicast-scouting --namespace lab/a --cfg transport/link/tx/lease:2000"
         );
     }

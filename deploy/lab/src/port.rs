@@ -67,10 +67,25 @@ pub fn ports_outside_the_ephemeral_range() -> Option<(u16, u16)> {
 /// one port still learns of every process (and its own autoconnect links it).
 pub const MESH_NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 
+/// Retries a refused or lost link of the mesh after 50 ms at first (Zenoh's
+/// default: 1 s), doubling up to Zenoh's 4 s. The processes start together, so a
+/// process's connection to one started just before it is often refused because
+/// that one is not listening yet; at 1 s the retry came after the 0.5 s that
+/// opening a peer's session waits for its links, which then logged "Scouting delay
+/// elapsed before start conditions are met" and started without them. Measured on
+/// the paper run with the truth (three alternating runs each): 2–5 of the 5
+/// processes that connect logged it with the default, 0–1 with this, and the clock
+/// started 0.31–0.74 s after the first process opened its session instead of
+/// 1.24–1.26 s. (Where it is still logged, the session waited its 0.5 s out on
+/// another of Zenoh's start conditions; not studied further.)
+pub const MESH_FAST_RETRY: &str =
+    "connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2}";
+
 /// The Zenoh endpoints of the `i`-th process of a loopback lab whose processes
 /// listen on `ports` in the order they start (sim-world, on `ports[0]`, first):
 /// it listens on its own port and connects to the port of every process started
-/// before it, with gossip autoconnect off ([`MESH_NO_AUTOCONNECT`]). Every pair
+/// before it, with gossip autoconnect off ([`MESH_NO_AUTOCONNECT`]) and a refused
+/// link retried soon ([`MESH_FAST_RETRY`]). Every pair
 /// of processes is so linked by the one connection that the later of them was
 /// told to make, and Zenoh makes it again whenever it is lost. Links that peers
 /// find by gossip only are never made again once lost (a stall past the 1 s
@@ -84,7 +99,9 @@ pub fn mesh_endpoints(ports: &[u16], i: usize) -> Vec<String> {
     if let Some(p) = ports.get(i) {
         args.extend(["--listen".to_string(), format!("tcp/127.0.0.1:{p}")]);
     }
-    args.extend(["--cfg".to_string(), MESH_NO_AUTOCONNECT.to_string()]);
+    for cfg in [MESH_NO_AUTOCONNECT, MESH_FAST_RETRY] {
+        args.extend(["--cfg".to_string(), cfg.to_string()]);
+    }
     args
 }
 

@@ -260,6 +260,11 @@ async fn a_run_starts_everyone_prefixes_their_output_and_prints_the_report() {
                 .any(|w| w[0] == "--cfg" && w[1] == lab::port::MESH_NO_AUTOCONNECT),
             "{name} keeps gossip autoconnect on: {a:?}"
         );
+        assert!(
+            a.windows(2)
+                .any(|w| w[0] == "--cfg" && w[1] == lab::port::MESH_FAST_RETRY),
+            "{name} retries a refused link only after Zenoh's 1 s: {a:?}"
+        );
         before.push(own);
     }
     assert_eq!(flag(&run.args_of("agent-3"), "--id"), "3");
