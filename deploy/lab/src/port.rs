@@ -67,8 +67,9 @@ pub fn ports_outside_the_ephemeral_range() -> Option<(u16, u16)> {
 /// one port still learns of every process (and its own autoconnect links it).
 pub const MESH_NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 
-/// Retries a refused or lost link of the mesh after 50 ms at first (Zenoh's
-/// default: 1 s), doubling up to Zenoh's 4 s. The processes start together, so a
+/// Tries a refused link of the mesh again after 50 ms (Zenoh's default: 1 s), the
+/// wait doubling up to Zenoh's 4 s between failed attempts (a lost link is tried
+/// at once, then on the same schedule). The processes start together, so a
 /// process's connection to one started just before it is often refused because
 /// that one is not listening yet; at 1 s the retry came after the 0.5 s that
 /// opening a peer's session waits for its links, which then logged "Scouting delay
@@ -77,7 +78,9 @@ pub const MESH_NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 /// processes that connect logged it with the default, 0–1 with this, and the clock
 /// started 0.31–0.74 s after the first process opened its session instead of
 /// 1.24–1.26 s. (Where it is still logged, the session waited its 0.5 s out on
-/// another of Zenoh's start conditions; not studied further.)
+/// another of Zenoh's start conditions; not studied further.) A user's `--cfg`
+/// comes after it and wins, but only as the whole object: Zenoh refuses
+/// `connect/retry/period_init_ms` alone.
 pub const MESH_FAST_RETRY: &str =
     "connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2}";
 
