@@ -6,12 +6,13 @@
 
 use std::process::Command;
 
-#[test]
-fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
-    let robots = 3;
+/// Runs `sim-world bench-latency --robots N --rate 10 --seconds S` with `extra`
+/// arguments, which must succeed, and returns its one JSON line (one robot count).
+fn bench(robots: u64, seconds: u32, extra: &[&str]) -> serde_json::Value {
     let out = Command::new(socioform_tests::binary("sim-world"))
         .args(["bench-latency", "--robots", &robots.to_string()])
-        .args(["--rate", "10", "--seconds", "3"])
+        .args(["--rate", "10", "--seconds", &seconds.to_string()])
+        .args(extra)
         .output()
         .expect("run sim-world bench-latency");
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -19,7 +20,13 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let lines: Vec<&str> = stdout.lines().collect();
     assert_eq!(lines.len(), 1, "one JSON line per robot count: {stdout}");
-    let v: serde_json::Value = serde_json::from_str(lines[0]).expect("a JSON line");
+    serde_json::from_str(lines[0]).expect("a JSON line")
+}
+
+#[test]
+fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
+    let robots = 3;
+    let v = bench(robots, 3, &[]);
     let int = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
     let num = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
     assert_eq!(int("robots"), robots);
@@ -106,15 +113,7 @@ fn bench_latency_accounts_for_every_pose_and_measures_its_baselines() {
 #[test]
 fn bench_latency_runs_one_agent_process_per_robot() {
     let robots = 2;
-    let out = Command::new(socioform_tests::binary("sim-world"))
-        .args(["bench-latency", "--robots", &robots.to_string()])
-        .args(["--robots-per-agent", "1", "--rate", "10", "--seconds", "2"])
-        .output()
-        .expect("run sim-world bench-latency");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "bench-latency failed: {stderr}");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON line");
+    let v = bench(robots, 2, &["--robots-per-agent", "1"]);
     let int = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
     let num = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
     assert_eq!(int("agent_processes"), robots, "{v}");
@@ -134,15 +133,7 @@ fn bench_latency_runs_one_agent_process_per_robot() {
 #[test]
 fn bench_latency_formations_decide_on_their_mates_states() {
     let robots = 4;
-    let out = Command::new(socioform_tests::binary("sim-world"))
-        .args(["bench-latency", "--robots", &robots.to_string()])
-        .args(["--formation", "2", "--rate", "10", "--seconds", "2"])
-        .output()
-        .expect("run sim-world bench-latency");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "bench-latency failed: {stderr}");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON line");
+    let v = bench(robots, 2, &["--formation", "2"]);
     let int = |k: &str| v[k].as_u64().unwrap_or_else(|| panic!("{k} in {v}"));
     assert_eq!(int("formation"), 2, "{v}");
     let (samples, lost) = (int("samples"), int("lost"));
