@@ -147,8 +147,8 @@ fn id_list(ids: &[u32]) -> String {
 }
 
 /// The processes of a run, sim-world first (it is the main one: the run ends
-/// with it), the `i`-th listening on `ports[i]` ([`mesh_endpoints`]; `ports`
-/// has [`process_count`] entries).
+/// with it) and vlm-server, with vision, last; the `i`-th listening on
+/// `ports[i]` ([`mesh_endpoints`]; `ports` has [`process_count`] entries).
 /// `per_agent` robots are hosted by each agent process ([`robots_per_agent`]).
 pub fn processes(
     up: &UpArgs,
@@ -205,17 +205,6 @@ pub fn processes(
     zenoh_peer(&mut vc, specs.len());
     specs.push(ProcSpec::new(VIRTUAL_CENTER, &bins.virtual_center, vc));
 
-    if let Some(vlm_server) = &bins.vlm_server {
-        let mut vlm: Vec<OsString> = vec![
-            "--scenario".into(),
-            scenario.into(),
-            "--source".into(),
-            "zenoh".into(),
-        ];
-        zenoh_peer(&mut vlm, specs.len());
-        specs.push(ProcSpec::new(VLM_SERVER, vlm_server, vlm));
-    }
-
     // One process per robot (`agent-3`), or per `per_agent` robots
     // (`agent-1-10`, hosting robots 1 to 10).
     for hosted in robot_ids.chunks(per_agent.max(1) as usize) {
@@ -233,6 +222,24 @@ pub fn processes(
         };
         zenoh_peer(&mut agent, specs.len());
         specs.push(ProcSpec::new(&name, &bins.agent, agent));
+    }
+
+    // vlm-server last: loading it with OpenCV's libraries takes about 0.3 s
+    // before its session opens, and the processes started after one connect to
+    // it ([`mesh_endpoints`]), so agents started after it would wait out their
+    // session's 0.5 s for a link it was not yet listening for (Zenoh's "Scouting
+    // delay elapsed" warning). Started last, it makes every link of its own to
+    // processes already listening. Nothing waits on it: sim-world starts the
+    // clock only once every agent has a pose, and with vision vlm-server gives it.
+    if let Some(vlm_server) = &bins.vlm_server {
+        let mut vlm: Vec<OsString> = vec![
+            "--scenario".into(),
+            scenario.into(),
+            "--source".into(),
+            "zenoh".into(),
+        ];
+        zenoh_peer(&mut vlm, specs.len());
+        specs.push(ProcSpec::new(VLM_SERVER, vlm_server, vlm));
     }
     specs
 }
@@ -498,7 +505,7 @@ mod tests {
         let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(
             names,
-            ["sim-world", "virtual-center", "vlm-server", "agent-1"]
+            ["sim-world", "virtual-center", "agent-1", "vlm-server"]
         );
         assert_eq!(
             args(&specs[0]),
@@ -511,20 +518,22 @@ mod tests {
         );
         assert_eq!(
             args(&specs[2]),
-            "--scenario s.toml --source zenoh --connect tcp/127.0.0.1:9000 \
+            "--scenario s.toml --id 1 --connect tcp/127.0.0.1:9000 \
              --connect tcp/127.0.0.1:9001 --listen tcp/127.0.0.1:9002 \
+             --cfg scouting/gossip/autoconnect:[] \
+             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
+             --no-multicast-scouting --namespace lab/a --cfg transport/link/tx/lease:2000"
+        );
+        // vlm-server, started last, connects to every other process.
+        assert_eq!(
+            args(&specs[3]),
+            "--scenario s.toml --source zenoh --connect tcp/127.0.0.1:9000 \
+             --connect tcp/127.0.0.1:9001 --connect tcp/127.0.0.1:9002 \
+             --listen tcp/127.0.0.1:9003 \
              --cfg scouting/gossip/autoconnect:[] \
              --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
              --no-multicast-scouting \
              --namespace lab/a --cfg transport/link/tx/lease:2000"
-        );
-        assert_eq!(
-            args(&specs[3]),
-            "--scenario s.toml --id 1 --connect tcp/127.0.0.1:9000 \
-             --connect tcp/127.0.0.1:9001 --connect tcp/127.0.0.1:9002 \
-             --listen tcp/127.0.0.1:9003 --cfg scouting/gossip/autoconnect:[] \
-             --cfg connect/retry:{period_init_ms:50,period_max_ms:4000,period_increase_factor:2} \
-             --no-multicast-scouting --namespace lab/a --cfg transport/link/tx/lease:2000"
         );
     }
 
