@@ -514,6 +514,10 @@ struct Core {
     /// When a pose batch was last heard (the loop stops hearing the per-robot
     /// pose keys while batches come).
     batch_heard_at: Option<Instant>,
+    /// The hosted robots whose states a hosted robot hears (a neighbour of one):
+    /// their states go into `world` as they are put, not through this agent's own
+    /// subscription ([`Core::put_waiting`]).
+    own_heard: HashSet<u32>,
 }
 
 /// The agent's publishers: each hosted robot's command and state keys, and the
@@ -578,7 +582,58 @@ impl Core {
             pending_cmds: Vec::new(),
             copies_due: None,
             batch_heard_at: None,
+            own_heard: HashSet::new(),
         }
+        .hearing_own_mates()
+    }
+
+    /// Adds the hosted robots that a hosted robot now has for a neighbour to
+    /// `own_heard` (never removes one, as the agent never lets go of a
+    /// neighbour's state key once subscribed).
+    fn hearing_own_mates(mut self) -> Core {
+        self.hear_own_mates();
+        self
+    }
+
+    fn hear_own_mates(&mut self) {
+        let mates: Vec<u32> = self
+            .robots
+            .values()
+            .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
+            .filter(|j| self.robots.contains_key(j))
+            .collect();
+        self.own_heard.extend(mates);
+    }
+
+    /// Keeps a hosted robot's state in `world` as the agent's own subscription to
+    /// its key would have, when a hosted robot hears it: the agent does not
+    /// subscribe to its own robots' state keys, so it neither decodes what it has
+    /// just encoded nor queues it for its loop (a hundred states a tick in a lab of
+    /// formations of ten hosted together).
+    fn keep_own_state(&mut self, m: &RobotState) {
+        // As `take` keeps a state heard: the newest wins, and a stored one the
+        // clock has since left behind gives way.
+        let future = |stamp: f64| stamp > self.clock.now() + FUTURE_TOLERANCE;
+        if self.own_heard.contains(&m.id)
+            && self
+                .world
+                .states
+                .get(&m.id)
+                .is_none_or(|old| m.stamp >= old.stamp || future(old.stamp))
+        {
+            self.world.states.insert(m.id, m.clone());
+        }
+    }
+
+    /// Puts the copies and states that wait ([`Out::put_copies`]), the states of
+    /// hosted robots that a hosted robot hears kept in `world` first.
+    fn put_waiting(&mut self, out: &Out) -> anyhow::Result<()> {
+        let states = std::mem::take(&mut self.pending_states);
+        for m in states.values() {
+            self.keep_own_state(m);
+        }
+        self.pending_states = states;
+        out.put_copies(&mut self.pending_cmds, &mut self.pending_states)
     }
 
     /// Takes the poses of one instant in one message (`<ns>/vlm/poses`, their ids
@@ -652,6 +707,7 @@ impl Core {
                         continue;
                     }
                     self.adjacency_stamp = m.stamp;
+                    self.hear_own_mates();
                     wanted = Some(
                         self.robots
                             .values()
@@ -812,7 +868,7 @@ impl Core {
             if !self.pending_states.is_empty()
                 && (!queued || self.states_waiting_since.elapsed() >= STATE_DEFER)
             {
-                out.put_copies(&mut self.pending_cmds, &mut self.pending_states)?;
+                self.put_waiting(out)?;
             }
         }
         if decided > 0 {
@@ -831,7 +887,7 @@ impl Core {
     fn put_copies_if_due(&mut self, out: &Out, now: Instant) -> anyhow::Result<()> {
         if self.copies_due.is_some_and(|t| t <= now) {
             self.copies_due = None;
-            out.put_copies(&mut self.pending_cmds, &mut self.pending_states)?;
+            self.put_waiting(out)?;
         }
         Ok(())
     }
@@ -864,11 +920,12 @@ impl Core {
         }
         // Deciding changes no pose or state: one crowd serves every stale robot.
         let crowd = Crowd::of(&self.world);
+        let mut decided = Vec::with_capacity(stale.len());
         for id in stale {
             // What waits goes first, so that nothing on a per-robot key is put
             // after a newer message of the same robot.
             self.copies_due = None;
-            out.put_copies(&mut self.pending_cmds, &mut self.pending_states)?;
+            self.put_waiting(out)?;
             let (Some(r), Some(own)) = (self.robots.get_mut(&id), self.world.poses.get(&id)) else {
                 continue;
             };
@@ -886,6 +943,12 @@ impl Core {
                 out.bus.send_now(cmd, &d.cmd)?;
                 out.bus.send_now(state, &d.state)?;
             }
+            decided.push(d.state);
+        }
+        // Kept once every stale robot is decided, so that none is decided on
+        // another's state of this same pass.
+        for m in &decided {
+            self.keep_own_state(m);
         }
         Ok(())
     }
@@ -1134,6 +1197,10 @@ pub async fn run(
             .await
         }
     };
+    // A hosted robot's state is kept as it is put (`Core::keep_own_state`), not
+    // heard back.
+    let hosted: HashSet<u32> = opts.ids.iter().copied().collect();
+    wanted.retain(|j| !hosted.contains(j));
     let mut state_subs = HashMap::new();
     for j in &wanted {
         state_subs.insert(*j, subscribe_state(*j).await?);
@@ -1226,7 +1293,7 @@ pub async fn run(
             c.answer(&out, taken.decisions, !rx.is_empty(), started)?;
             taken.wanted
         };
-        for j in wanted.into_iter().flatten() {
+        for j in wanted.into_iter().flatten().filter(|j| !hosted.contains(j)) {
             if let std::collections::hash_map::Entry::Vacant(e) = state_subs.entry(j) {
                 e.insert(subscribe_state(j).await?);
                 expected.extend(bus.expect([keys.robot_state(j)]).await?);
@@ -1241,7 +1308,7 @@ pub async fn run(
     {
         let mut c = lock()?;
         let c = &mut *c;
-        if let Err(e) = out.put_copies(&mut c.pending_cmds, &mut c.pending_states) {
+        if let Err(e) = c.put_waiting(&out) {
             tracing::warn!("the last copies and states: {e:#}");
         }
     }
@@ -1899,6 +1966,72 @@ mod tests {
         }
         // The worlds put robots both in and out of reach.
         assert!(kept_total > 300 && kept_total < 300 * 100, "{kept_total}");
+    }
+
+    /// An agent hosting formation mates keeps in its world the state of each
+    /// hosted robot that a hosted robot hears, as it puts it (it does not hear
+    /// its own robots' state keys), the newest winning; not the states of hosted
+    /// robots that no hosted robot hears, which a subscription would not have
+    /// brought either; and a run-time adjacency adds the mates it names.
+    #[test]
+    fn hosted_mates_states_are_kept_as_they_are_put() {
+        let opts = Options {
+            ids: vec![1, 2, 4],
+            rate_hz: 10.0,
+            timeouts: Timeouts::default(),
+            pose_gain: 1.0,
+        };
+        let with = |id: u32, neighbours: Vec<(u32, f64)>| Robot {
+            id,
+            neighbours,
+            ..robot()
+        };
+        let mut core = Core::new(
+            Params::paper(),
+            &opts,
+            socioform_net::FollowedClock::default(),
+            socioform_net::Drops::default(),
+            HashMap::from([
+                (1, with(1, vec![(2, 1.0)])),
+                (2, with(2, vec![(3, 1.0)])),
+                (4, with(4, vec![])),
+            ]),
+            World::default(),
+        );
+        assert_eq!(core.own_heard, HashSet::from([2]));
+        for id in [1, 2, 4] {
+            core.keep_own_state(&state(id, 5.0));
+        }
+        let kept: BTreeMap<u32, f64> = core
+            .world
+            .states
+            .iter()
+            .map(|(&id, s)| (id, s.stamp))
+            .collect();
+        assert_eq!(kept, BTreeMap::from([(2, 5.0)]));
+        core.keep_own_state(&state(2, 4.0));
+        assert_eq!(
+            core.world.states[&2].stamp, 5.0,
+            "an older state does not win"
+        );
+        core.keep_own_state(&state(2, 6.0));
+        assert_eq!(core.world.states[&2].stamp, 6.0);
+
+        // Robot 4 comes to hear robot 1.
+        let mut g = vec![vec![0.0; 4]; 4];
+        g[0][1] = 1.0;
+        g[1][2] = 1.0;
+        g[3][0] = 1.0;
+        let taken = core.take(vec![Event::Adjacency(Adjacency {
+            schema: SCHEMA,
+            stamp: 1.0,
+            ids: vec![1, 2, 3, 4],
+            adjacency: g,
+        })]);
+        assert!(taken.wanted.is_some());
+        assert_eq!(core.own_heard, HashSet::from([1, 2]));
+        core.keep_own_state(&state(1, 7.0));
+        assert_eq!(core.world.states[&1].stamp, 7.0);
     }
 
     #[test]
