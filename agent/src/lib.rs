@@ -350,16 +350,7 @@ impl Robot {
             neighbours_heard: heard,
             dropped,
         };
-        let cmd = StepCmd {
-            schema: SCHEMA,
-            stamp: now,
-            id: self.id,
-            step_x: command.step_x,
-            step_y: command.step_y,
-            step_theta: command.step_theta,
-            period: command.period,
-            answers: stamp,
-        };
+        let cmd = StepCmd::of(self.id, now, stamp, &command);
         Decision { state, cmd }
     }
 }

@@ -242,17 +242,7 @@ impl RunRecording {
             };
             self.writer
                 .write_message(&self.keys.robot_state(r.id), &state)?;
-            let c = &r.command;
-            let cmd = StepCmd {
-                schema: SCHEMA,
-                stamp: t0,
-                id: r.id,
-                step_x: c.step_x,
-                step_y: c.step_y,
-                step_theta: c.step_theta,
-                period: c.period,
-                answers: t0,
-            };
+            let cmd = StepCmd::of(r.id, t0, t0, &r.command);
             self.writer
                 .write_message(&self.keys.robot_cmd(r.id), &cmd)?;
         }

@@ -180,6 +180,26 @@ pub struct StepCmd {
 }
 message!(StepCmd, "step-cmd", [step_x, step_y, step_theta, period]);
 impl StepCmd {
+    /// Robot `id`'s command carrying `step`, stamped `stamp` and answering the
+    /// pose of instant `answers`.
+    pub fn of(
+        id: u32,
+        stamp: f64,
+        answers: f64,
+        step: &socioform_core::walking::StepCommand,
+    ) -> StepCmd {
+        StepCmd {
+            schema: crate::SCHEMA,
+            stamp,
+            id,
+            step_x: step.step_x,
+            step_y: step.step_y,
+            step_theta: step.step_theta,
+            period: step.period,
+            answers,
+        }
+    }
+
     /// The step it carries, as the core's walking model takes it (not yet
     /// saturated: a robot bridge applies [`StepCommand::saturated`]).
     ///
