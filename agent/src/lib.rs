@@ -1,6 +1,7 @@
 //! `agent`: one robot's control process (stage 3). It hears its reference, every
 //! robot's and obstacle's pose, and its neighbours' states (only those of the
-//! adjacency), runs `socioform_core::control::step` on each fresh pose of its
+//! adjacency; a neighbour hosted in the same process is not heard back but kept
+//! as it is put), runs `socioform_core::control::step` on each fresh pose of its
 //! robot, and publishes the robot's state and walking command. One process can host
 //! several robots (`--ids`), each with its own state, over one session.
 //!
@@ -22,8 +23,8 @@ use socioform_core::walking::StepCommand;
 use socioform_core::{Params, Pose, Vec2};
 use socioform_net::Bus;
 use socioform_wire::{
-    Adjacency, Clock, CmdBatch, Keys, ObstaclePose, PoseBatch, Reference, RobotPose, RobotState,
-    StepCmd, MAX_BATCH, SCHEMA,
+    Adjacency, Clock, CmdBatch, Keys, Message, ObstaclePose, PoseBatch, Reference, RobotPose,
+    RobotState, StepCmd, MAX_BATCH, SCHEMA,
 };
 use tokio::sync::mpsc;
 
@@ -602,10 +603,13 @@ impl Core {
     /// just encoded nor queues it for its loop (a hundred states a tick in a lab of
     /// formations of ten hosted together).
     fn keep_own_state(&mut self, m: &RobotState) {
-        // As `take` keeps a state heard: the newest wins, and a stored one the
-        // clock has since left behind gives way.
+        // As a state heard is kept: only one that decodes would (its numbers
+        // finite and bounded) and is not ahead of the clock; the newest wins, and
+        // a stored one the clock has since left behind gives way.
         let future = |stamp: f64| stamp > self.clock.now() + FUTURE_TOLERANCE;
         if self.own_heard.contains(&m.id)
+            && m.check().is_ok()
+            && !future(m.stamp)
             && self
                 .world
                 .states
@@ -909,14 +913,15 @@ impl Core {
         if stale.is_empty() {
             return Ok(());
         }
+        // What waits goes first, so that nothing on a per-robot key is put after a
+        // newer message of the same robot, and before the crowd is laid out, so
+        // that the hosted mates' states it keeps are in the crowd as in the world.
+        self.copies_due = None;
+        self.put_waiting(out)?;
         // Deciding changes no pose or state: one crowd serves every stale robot.
         let crowd = Crowd::of(&self.world);
         let mut decided = Vec::with_capacity(stale.len());
         for id in stale {
-            // What waits goes first, so that nothing on a per-robot key is put
-            // after a newer message of the same robot.
-            self.copies_due = None;
-            self.put_waiting(out)?;
             let (Some(r), Some(own)) = (self.robots.get_mut(&id), self.world.poses.get(&id)) else {
                 continue;
             };
@@ -2006,6 +2011,13 @@ mod tests {
             "an older state does not win"
         );
         core.keep_own_state(&state(2, 6.0));
+        assert_eq!(core.world.states[&2].stamp, 6.0);
+        // What a subscription would have refused is not kept either: a state that
+        // would not decode, or one ahead of the clock.
+        let mut bad = state(2, 7.0);
+        bad.ex = f64::NAN;
+        core.keep_own_state(&bad);
+        core.keep_own_state(&state(2, 1e11));
         assert_eq!(core.world.states[&2].stamp, 6.0);
 
         // Robot 4 comes to hear robot 1.

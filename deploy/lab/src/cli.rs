@@ -10,8 +10,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
     version,
     about = "socioform's launcher: the whole lab on one machine, one process per robot",
     long_about = "socioform's launcher: the whole lab on one machine, one process per robot.\n\n\
-        `lab up` starts sim-world, virtual-center, vlm-server (unless --localization truth) and \
-        one agent per robot as child processes. They are Zenoh peers on loopback: sim-world \
+        `lab up` starts sim-world, virtual-center, one agent per robot and, last, vlm-server \
+        (unless --localization truth) as child processes. They are Zenoh peers on loopback: sim-world \
         listens on tcp/127.0.0.1:PORT; every other process listens on a port of its own and \
         connects to sim-world and to every process started before it, so that Zenoh remakes any \
         link that is lost; multicast scouting is off and no Zenoh router is needed. Their output \

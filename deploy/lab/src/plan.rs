@@ -229,8 +229,9 @@ pub fn processes(
     // it ([`mesh_endpoints`]), so agents started after it would wait out their
     // session's 0.5 s for a link it was not yet listening for (Zenoh's "Scouting
     // delay elapsed" warning). Started last, it makes every link of its own to
-    // processes already listening. Nothing waits on it: sim-world starts the
-    // clock only once every agent has a pose, and with vision vlm-server gives it.
+    // processes already listening. No process's start waits on it; the clock
+    // starts once every agent has a pose, which with vision needs vlm-server
+    // whatever the order.
     if let Some(vlm_server) = &bins.vlm_server {
         let mut vlm: Vec<OsString> = vec![
             "--scenario".into(),
