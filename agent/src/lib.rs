@@ -545,7 +545,8 @@ impl Out {
 /// What taking a batch of inputs brought.
 struct Taken {
     decisions: Vec<Decision>,
-    /// A run-time adjacency was taken: the neighbours whose states are wanted now.
+    /// A run-time adjacency was taken: the neighbours not hosted here whose states
+    /// are wanted now ([`split_neighbours`]).
     wanted: Option<Vec<u32>>,
 }
 
@@ -564,7 +565,6 @@ impl Core {
             min_gap: 1.0 / opts.rate_hz.clamp(0.1, 1000.0) * 0.999,
             clock,
             drops,
-            robots,
             world,
             logged: HashMap::new(),
             adjacency_stamp: f64::NEG_INFINITY,
@@ -574,27 +574,9 @@ impl Core {
             pending_cmds: Vec::new(),
             copies_due: None,
             batch_heard_at: None,
-            own_heard: HashSet::new(),
+            own_heard: split_neighbours(&robots).0.into_iter().collect(),
+            robots,
         }
-        .hearing_own_mates()
-    }
-
-    /// Adds the hosted robots that a hosted robot now has for a neighbour to
-    /// `own_heard` (never removes one, as the agent never lets go of a
-    /// neighbour's state key once subscribed).
-    fn hearing_own_mates(mut self) -> Core {
-        self.hear_own_mates();
-        self
-    }
-
-    fn hear_own_mates(&mut self) {
-        let mates: Vec<u32> = self
-            .robots
-            .values()
-            .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
-            .filter(|j| self.robots.contains_key(j))
-            .collect();
-        self.own_heard.extend(mates);
     }
 
     /// Keeps a hosted robot's state in `world` as the agent's own subscription to
@@ -702,13 +684,11 @@ impl Core {
                         continue;
                     }
                     self.adjacency_stamp = m.stamp;
-                    self.hear_own_mates();
-                    wanted = Some(
-                        self.robots
-                            .values()
-                            .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
-                            .collect(),
-                    );
+                    // A mate once heard stays in `own_heard`, as the agent never
+                    // lets go of a neighbour's state key once subscribed.
+                    let (own, others) = split_neighbours(&self.robots);
+                    self.own_heard.extend(own);
+                    wanted = Some(others);
                 }
                 Event::Obstacle(m) => {
                     // The newest pose of an obstacle wins, as for robots: an
@@ -950,6 +930,19 @@ impl Core {
     }
 }
 
+/// The hosted robots' neighbours, sorted, split into those hosted here too, whose
+/// states the agent keeps as it puts them ([`Core::keep_own_state`]), and the
+/// others, whose state keys it subscribes to.
+fn split_neighbours(robots: &HashMap<u32, Robot>) -> (Vec<u32>, Vec<u32>) {
+    let mut all: Vec<u32> = robots
+        .values()
+        .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
+        .collect();
+    all.sort_unstable();
+    all.dedup();
+    all.into_iter().partition(|j| robots.contains_key(j))
+}
+
 /// Runs the hosted robots until `shutdown` resolves.
 pub async fn run(
     bus: Bus,
@@ -1000,12 +993,7 @@ pub async fn run(
         }
     }
     let round_obstacles: HashSet<u32> = world.obstacles.keys().copied().collect();
-    let mut wanted: Vec<u32> = robots
-        .values()
-        .flat_map(|r| r.neighbours.iter().map(|&(j, _)| j))
-        .collect();
-    wanted.sort_unstable();
-    wanted.dedup();
+    let (_, wanted) = split_neighbours(&robots);
 
     let clock = socioform_net::FollowedClock::default();
     let (tx, mut rx) = mpsc::channel::<Event>(4096);
@@ -1193,10 +1181,6 @@ pub async fn run(
             .await
         }
     };
-    // A hosted robot's state is kept as it is put (`Core::keep_own_state`), not
-    // heard back.
-    let hosted: HashSet<u32> = opts.ids.iter().copied().collect();
-    wanted.retain(|j| !hosted.contains(j));
     let mut state_subs = HashMap::new();
     for j in &wanted {
         state_subs.insert(*j, subscribe_state(*j).await?);
@@ -1289,7 +1273,7 @@ pub async fn run(
             c.answer(&out, taken.decisions, !rx.is_empty(), started)?;
             taken.wanted
         };
-        for j in wanted.into_iter().flatten().filter(|j| !hosted.contains(j)) {
+        for j in wanted.into_iter().flatten() {
             if let std::collections::hash_map::Entry::Vacant(e) = state_subs.entry(j) {
                 e.insert(subscribe_state(j).await?);
                 expected.extend(bus.expect([keys.robot_state(j)]).await?);
@@ -2031,7 +2015,11 @@ mod tests {
             ids: vec![1, 2, 3, 4],
             adjacency: g,
         })]);
-        assert!(taken.wanted.is_some());
+        assert_eq!(
+            taken.wanted,
+            Some(vec![3]),
+            "only the mates not hosted here"
+        );
         assert_eq!(core.own_heard, HashSet::from([1, 2]));
         core.keep_own_state(&state(1, 7.0));
         assert_eq!(core.world.states[&1].stamp, 7.0);
