@@ -97,6 +97,28 @@ impl ZenohArgs {
         Ok(c)
     }
 
+    /// How many links the session is to make at its start: one per endpoint of
+    /// `connect/endpoints` (as a list) for a peer or a router, at most one for a
+    /// client (it links to one router of those it is given). 0 when the
+    /// endpoints are given per mode or cannot be read.
+    pub fn links_to_make(&self) -> usize {
+        let Ok(c) = self.config() else { return 0 };
+        let endpoints = c
+            .get_json("connect/endpoints")
+            .ok()
+            .and_then(|j| serde_json::from_str::<serde_json::Value>(&j).ok())
+            .and_then(|v| v.as_array().map(Vec::len))
+            .unwrap_or(0);
+        let client = c
+            .get_json("mode")
+            .is_ok_and(|m| m.trim_matches('"') == "client");
+        if client {
+            endpoints.min(1)
+        } else {
+            endpoints
+        }
+    }
+
     /// Opens the Zenoh session.
     pub async fn open(&self) -> anyhow::Result<zenoh::Session> {
         let config = self.config()?;
@@ -178,6 +200,26 @@ mod tests {
         );
         let c = config(&["--cfg", "transport/unicast/open_timeout:5000"]);
         assert_eq!(get(&c, "transport/unicast/open_timeout"), "5000");
+    }
+
+    #[test]
+    fn a_peer_makes_a_link_per_endpoint_and_a_client_one() {
+        let links = |args: &[&str]| {
+            Cli::try_parse_from(std::iter::once("test").chain(args.iter().copied()))
+                .expect("arguments parse")
+                .zenoh
+                .links_to_make()
+        };
+        assert_eq!(links(&[]), 0);
+        let two = [
+            "--connect",
+            "tcp/127.0.0.1:1",
+            "--connect",
+            "tcp/127.0.0.1:2",
+        ];
+        assert_eq!(links(&two), 2);
+        assert_eq!(links(&[&two[..], &["--mode", "peer"]].concat()), 2);
+        assert_eq!(links(&[&two[..], &["--mode", "client"]].concat()), 1);
     }
 
     #[test]

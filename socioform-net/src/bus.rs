@@ -50,6 +50,9 @@ impl Drops {
 pub struct Bus {
     pub session: Session,
     pub drops: Drops,
+    /// How many links the session was configured to make at its start
+    /// ([`crate::ZenohArgs::links_to_make`]).
+    links_to_make: usize,
 }
 
 impl Bus {
@@ -57,6 +60,32 @@ impl Bus {
         Bus {
             session,
             drops: Drops::default(),
+            links_to_make: 0,
+        }
+    }
+
+    /// The same bus, its session configured to make `n` links at its start.
+    pub fn making_links(mut self, n: usize) -> Bus {
+        self.links_to_make = n;
+        self
+    }
+
+    /// Waits, up to `limit`, until the session is linked to at least as many
+    /// peers and routers as it was configured to connect to (opening a peer's
+    /// session waits 0.5 s for its links, then goes on without those not made
+    /// yet); false if it is not by then.
+    pub async fn wait_for_links(&self, limit: std::time::Duration) -> bool {
+        let deadline = tokio::time::Instant::now() + limit;
+        loop {
+            let info = self.session.info();
+            let linked = info.peers_zid().await.count() + info.routers_zid().await.count();
+            if linked >= self.links_to_make {
+                return true;
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return false;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
         }
     }
 
@@ -181,6 +210,35 @@ impl Bus {
             );
         }
         Ok(declared)
+    }
+
+    /// The keys of the live liveliness tokens matching `key` (may be a pattern)
+    /// that the session's router, or its peers, know of, and whether every one
+    /// asked answered within `timeout`. A router knows every token of its
+    /// clients; a peer answers only with its own tokens (peers do not forward
+    /// for each other), so a peer this session has no link to is not asked.
+    /// The session's own tokens are among the answers.
+    pub async fn live_tokens(
+        &self,
+        key: &str,
+        timeout: std::time::Duration,
+    ) -> anyhow::Result<(Vec<String>, bool)> {
+        let replies = self
+            .session
+            .liveliness()
+            .get(key)
+            .timeout(timeout)
+            .await
+            .map_err(|e| anyhow!("liveliness query {key}: {e}"))?;
+        let (mut keys, mut complete) = (Vec::new(), true);
+        while let Ok(reply) = replies.recv_async().await {
+            match reply.result() {
+                Ok(sample) => keys.push(sample.key_expr().as_str().to_string()),
+                // The query's timeout ends it with an error reply.
+                Err(_) => complete = false,
+            }
+        }
+        Ok((keys, complete))
     }
 
     /// Declares this process's liveliness token `<ns>/alive/<role>/<id>`.

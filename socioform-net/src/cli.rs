@@ -79,7 +79,8 @@ where
         _ = stop.wait() => return Err(StoppedBeforeOpen.into()),
         s = zenoh.open() => s?,
     };
-    let out = f(crate::Bus::new(session.clone()), keys, stop.wait()).await;
+    let bus = crate::Bus::new(session.clone()).making_links(zenoh.links_to_make());
+    let out = f(bus, keys, stop.wait()).await;
     let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
     out
 }
