@@ -437,6 +437,143 @@ pub struct Options {
     /// How much of each pose heard the robot's own pose estimate takes
     /// (`--pose-gain`, `socioform_core::estimate`; 1 takes every pose as heard).
     pub pose_gain: f64,
+    /// How long the agent waits at its start for another live agent hosting one
+    /// of its robots to go before it refuses to start (`--host-wait`).
+    pub host_wait: std::time::Duration,
+}
+
+/// How long an agent asks the lab for the live agents' tokens at its start.
+const HOSTS_QUERY: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// How long an agent waits at its start for the links its session was told to
+/// make, before it asks who hosts its robots.
+const LINKS_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// The robots among `ids` that another live agent hosts: those whose token
+/// `<ns>/alive/agent/<id>` the lab holds (the session's own tokens are among
+/// the answers: this process must declare its own only after asking), and
+/// whether every process asked answered.
+async fn hosted_elsewhere(bus: &Bus, keys: &Keys, ids: &[u32]) -> anyhow::Result<(Vec<u32>, bool)> {
+    let ours: HashSet<u32> = ids.iter().copied().collect();
+    let (live, complete) = bus
+        .live_tokens(&keys.alive("agent", "*"), HOSTS_QUERY)
+        .await?;
+    Ok((taken_ids(keys, &ours, &live), complete))
+}
+
+/// The ids of `ours` that the token keys `live` name, sorted, once each.
+fn taken_ids(keys: &Keys, ours: &HashSet<u32>, live: &[String]) -> Vec<u32> {
+    let mut taken: Vec<u32> = live
+        .iter()
+        .filter(|k| keys.chunk_at(k, 0) == Some("alive") && keys.chunk_at(k, 1) == Some("agent"))
+        .filter_map(|k| keys.id_at(k, 2))
+        .filter(|id| ours.contains(id))
+        .collect();
+    taken.sort_unstable();
+    taken.dedup();
+    taken
+}
+
+/// One robot, one agent: waits, up to `wait`, for every other live agent
+/// hosting one of `ids` to go (a hung agent, or one whose host or link was
+/// lost, holds its token until its link's lease, 1 s, ends; a killed one's goes
+/// at once), and fails if one is still there, before this agent has declared
+/// or put anything. Asks once the session's links are made (up to
+/// [`LINKS_WAIT`]): a peer answers only for itself. Returns false if
+/// `shutdown` came first.
+async fn wait_for_hosts_to_go(
+    bus: &Bus,
+    keys: &Keys,
+    ids: &[u32],
+    wait: std::time::Duration,
+    shutdown: &mut (impl std::future::Future<Output = ()> + Unpin),
+) -> anyhow::Result<bool> {
+    tokio::select! {
+        biased;
+        _ = &mut *shutdown => return Ok(false),
+        linked = bus.wait_for_links(LINKS_WAIT) => if !linked {
+            tracing::warn!(
+                "not linked to every endpoint configured within {LINKS_WAIT:?}: only the agents linked are asked whether they host {}",
+                robots_named(ids)
+            );
+        }
+    }
+    let deadline = Instant::now() + wait;
+    let mut warned = false;
+    loop {
+        let (taken, complete) = hosted_elsewhere(bus, keys, ids).await?;
+        if !complete {
+            tracing::warn!(
+                "not every process answered within {HOSTS_QUERY:?} whether it hosts {}",
+                robots_named(ids)
+            );
+        }
+        if taken.is_empty() {
+            if warned {
+                tracing::info!("the other agent has gone; starting");
+            }
+            return Ok(true);
+        }
+        if Instant::now() >= deadline {
+            anyhow::bail!(
+                "{} already hosted by another live agent (token {}): two agents would command one robot; stop that agent first (waited {:.1} s for it to go, --host-wait)",
+                robots_named(&taken),
+                keys.alive("agent", &taken[0].to_string()),
+                wait.as_secs_f64()
+            );
+        }
+        if !warned {
+            tracing::warn!(
+                "{} already hosted by another live agent; waiting up to {:.1} s for it to go",
+                robots_named(&taken),
+                wait.as_secs_f64()
+            );
+            warned = true;
+        }
+        tokio::select! {
+            biased;
+            _ = &mut *shutdown => return Ok(false),
+            _ = tokio::time::sleep(std::time::Duration::from_millis(100)) => {}
+        }
+    }
+}
+
+/// A subscription to robot `id`'s command key that hears only other processes'
+/// puts, each of which it warns of (at most once every 5 s, with the count).
+async fn foreign_commands(
+    bus: &Bus,
+    keys: &Keys,
+    id: u32,
+) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
+    let key = keys.robot_cmd(id);
+    let heard: Mutex<(Option<Instant>, u64)> = Mutex::new((None, 0));
+    bus.session
+        .declare_subscriber(key.clone())
+        .allowed_origin(zenoh::sample::Locality::Remote)
+        .callback(move |sample| {
+            let Ok(mut h) = heard.lock() else { return };
+            h.1 += 1;
+            if h.0.is_none_or(|t| t.elapsed() >= std::time::Duration::from_secs(5)) {
+                tracing::warn!(
+                    robot = id,
+                    puts_since_last_said = h.1,
+                    "another process puts on robot {id}'s command key {}: is a second agent hosting robot {id}?",
+                    sample.key_expr()
+                );
+                *h = (Some(Instant::now()), 0);
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribe {key}: {e}"))
+}
+
+/// "robot 3", "robots 3, 5".
+fn robots_named(ids: &[u32]) -> String {
+    let list: Vec<String> = ids.iter().map(|i| i.to_string()).collect();
+    match ids.len() {
+        1 => format!("robot {}", list[0]),
+        _ => format!("robots {}", list.join(", ")),
+    }
 }
 
 enum Event {
@@ -995,12 +1132,25 @@ pub async fn run(
     let round_obstacles: HashSet<u32> = world.obstacles.keys().copied().collect();
     let (_, wanted) = split_neighbours(&robots);
 
+    tokio::pin!(shutdown);
+    // Before the tokens: the query's answers include this session's own.
+    if !wait_for_hosts_to_go(&bus, &keys, &opts.ids, opts.host_wait, &mut shutdown).await? {
+        tracing::info!("stopped (SIGINT or SIGTERM) while waiting for another agent to go");
+        return Ok(());
+    }
     let clock = socioform_net::FollowedClock::default();
     let (tx, mut rx) = mpsc::channel::<Event>(4096);
     let mut subs = Vec::new();
     let mut tokens = Vec::new();
     for &id in &opts.ids {
         tokens.push(bus.alive(&keys.alive("agent", &id.to_string())).await?);
+    }
+    // Another process putting on a hosted robot's command key (a second agent
+    // started with it at the same moment, or joined from a partition, or anything
+    // else): the robot hears two controllers. Said, at most once every 5 s a
+    // robot; this agent goes on, its own puts are not heard here.
+    for &id in &opts.ids {
+        subs.push(foreign_commands(&bus, &keys, id).await?);
     }
 
     let mut publishers = HashMap::new();
@@ -1219,7 +1369,6 @@ pub async fn run(
     };
     let mut watchdog = tokio::time::interval(std::time::Duration::from_millis(100));
     watchdog.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    tokio::pin!(shutdown);
     loop {
         let (copies_due, batch_heard_at) = {
             let c = lock()?;
@@ -1345,6 +1494,32 @@ mod tests {
         assert!(parse_ids("4-1").is_err());
         assert!(parse_ids("x").is_err());
         assert!(parse_ids("").is_err());
+    }
+
+    /// Only agents' tokens naming a robot of this agent's count as taken, once
+    /// each, sorted; another role's token, another namespace's, or an id that is
+    /// not a number do not.
+    #[test]
+    fn robots_taken_are_those_another_agents_token_names() {
+        let keys = Keys::new("lab/a").expect("namespace");
+        let ours: HashSet<u32> = [3, 5, 7].into_iter().collect();
+        let live: Vec<String> = [
+            "lab/a/alive/agent/5",
+            "lab/a/alive/agent/3",
+            "lab/a/alive/agent/5",
+            "lab/a/alive/agent/4",
+            "lab/a/alive/sim-world/7",
+            "lab/b/alive/agent/7",
+            "lab/a/alive/agent/x",
+            "lab/a/robot/7/state",
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect();
+        assert_eq!(taken_ids(&keys, &ours, &live), vec![3, 5]);
+        assert!(taken_ids(&keys, &ours, &[]).is_empty());
+        assert_eq!(robots_named(&[3]), "robot 3");
+        assert_eq!(robots_named(&[3, 5]), "robots 3, 5");
     }
 
     fn pose(id: u32, stamp: f64, x: f64, y: f64) -> RobotPose {
@@ -1505,6 +1680,7 @@ mod tests {
             rate_hz: 10.0,
             timeouts: Timeouts::default(),
             pose_gain: 1.0,
+            host_wait: std::time::Duration::ZERO,
         };
         let mut r = robot();
         r.reference = Some(reference(0.0));
@@ -1544,6 +1720,7 @@ mod tests {
             rate_hz: 10.0,
             timeouts: Timeouts::default(),
             pose_gain: 1.0,
+            host_wait: std::time::Duration::ZERO,
         };
         let drops = socioform_net::Drops::default();
         let mut core = Core::new(
@@ -1960,6 +2137,7 @@ mod tests {
             rate_hz: 10.0,
             timeouts: Timeouts::default(),
             pose_gain: 1.0,
+            host_wait: std::time::Duration::ZERO,
         };
         let with = |id: u32, neighbours: Vec<(u32, f64)>| Robot {
             id,

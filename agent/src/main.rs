@@ -46,8 +46,20 @@ struct Cli {
     /// pose as heard; README, The control law)
     #[arg(long, default_value_t = socioform_core::estimate::DEFAULT_GAIN, value_parser = pose_gain)]
     pose_gain: f64,
+    /// At its start, how long (s, wall time) to wait for another live agent
+    /// hosting one of this agent's robots to go before refusing to start (a hung
+    /// agent's token lasts until its link's lease ends, 1 s)
+    #[arg(long, default_value_t = 3.0, value_parser = seconds)]
+    host_wait: f64,
     #[command(flatten)]
     zenoh: ZenohArgs,
+}
+
+fn seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(t) if (0.0..=3600.0).contains(&t) => Ok(t),
+        _ => Err(format!("`{s}` is not a time in seconds from 0 to 3600")),
+    }
 }
 
 fn pose_gain(s: &str) -> Result<f64, String> {
@@ -96,6 +108,7 @@ async fn main() -> ExitCode {
         rate_hz: cli.rate,
         timeouts,
         pose_gain: cli.pose_gain,
+        host_wait: std::time::Duration::from_secs_f64(cli.host_wait),
     };
     let result = socioform_net::cli::with_session(&cli.zenoh, &stop, |bus, keys, stopped| {
         agent::run(bus, keys, scenario, opts, stopped)
