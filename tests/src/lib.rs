@@ -267,6 +267,12 @@ impl LiveLab {
             "{program}{}",
             extra.last().map(|id| format!("-{id}")).unwrap_or_default()
         );
+        self.spawn_as(logical, program, extra)
+    }
+
+    /// Starts `program` as the process named `logical` (its log, and its listener
+    /// among the lab's), replacing a process of that name in the mesh.
+    fn spawn_as(&self, logical: String, program: &str, extra: &[String]) -> std::process::Child {
         let mut name = logical.clone();
         while self.out.join(format!("{name}.log")).exists() {
             name.push_str("-again");
@@ -308,6 +314,18 @@ impl LiveLab {
     /// Starts (or restarts) the agent of robot `id`.
     pub fn spawn_agent(&self, id: u32) -> std::process::Child {
         self.spawn("agent", &["--id".into(), id.to_string()])
+    }
+
+    /// Starts a second agent for robot `id` beside the one running (named
+    /// `agent-<id>-second`), linked to every process of the lab, that one too.
+    /// Its port stays among the lab's after it has gone: a process started
+    /// later tries it in vain.
+    pub fn spawn_second_agent(&self, id: u32) -> std::process::Child {
+        self.spawn_as(
+            format!("agent-{id}-second"),
+            "agent",
+            &["--id".into(), id.to_string()],
+        )
     }
 
     /// The child named `name` (e.g. "agent-3").

@@ -224,6 +224,101 @@ async fn a_killed_agent_disappears_within_a_second_and_rejoins_when_restarted() 
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
 }
 
+/// One robot, one agent: a second agent for a robot that a live agent hosts
+/// refuses to start, having put nothing, and leaves the first one running; a put
+/// of another process's on the robot's command key is warned of by the agent.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
+    let mut lab = LiveLab::start("paper-fig10", 2.0, &[1, 2, 3, 4], "one-host");
+    let ns = lab.namespace.clone();
+    let session = lab.session().await;
+    let live = Arc::new(Mutex::new(false));
+    let l2 = live.clone();
+    let _token = session
+        .liveliness()
+        .declare_subscriber(format!("{ns}/alive/agent/3"))
+        .history(true)
+        .callback(move |s| {
+            *l2.lock().expect("lock") = s.kind() == zenoh::sample::SampleKind::Put;
+        })
+        .await
+        .expect("liveliness");
+    lab.wait_while_running("agent 3's token", Duration::from_secs(30), || {
+        *live.lock().expect("lock")
+    });
+    // The first agent is deciding (its commands reach sim-world) before the
+    // second one starts.
+    let cmds = Arc::new(Mutex::new(0usize));
+    let c2 = cmds.clone();
+    let _cmds = session
+        .declare_subscriber(format!("{ns}/robot/3/cmd"))
+        .callback(move |s| {
+            if decode::<StepCmd>(&s.payload().to_bytes()).is_ok() {
+                *c2.lock().expect("lock") += 1;
+            }
+        })
+        .await
+        .expect("subscribe");
+    lab.wait_while_running("agent 3's commands", Duration::from_secs(60), || {
+        *cmds.lock().expect("lock") > 0
+    });
+
+    let second = lab.spawn_second_agent(3);
+    // Among the lab's children, so that it is killed with them if this fails.
+    lab.others.push(("agent-3-second".into(), second));
+    let start = Instant::now();
+    let status = loop {
+        let second = lab.child("agent-3-second");
+        if let Some(s) = second.try_wait().expect("wait the second agent") {
+            break s;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "the second agent for robot 3 still runs after 30 s; its log ends with\n{}",
+            lab.log_tail("agent-3-second.err", 10)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let said = lab.log_tail("agent-3-second.err", 20);
+    println!(
+        "the second agent exited with {status} after {:.1} s:\n{said}",
+        start.elapsed().as_secs_f64()
+    );
+    assert_eq!(status.code(), Some(1), "the second agent's exit: {said}");
+    assert!(
+        said.contains(&format!(
+            "error: robot 3 already hosted by another live agent (token {ns}/alive/agent/3)"
+        )),
+        "the second agent does not say why it refused: {said}"
+    );
+    assert!(
+        lab.child("agent-3").try_wait().expect("wait").is_none(),
+        "the first agent for robot 3 stopped"
+    );
+    let warning = "another process puts on robot 3's command key";
+    assert!(
+        !lab.log_tail("agent-3.err", 10_000).contains(warning),
+        "the first agent heard another process's command: the refused agent put one"
+    );
+
+    // Only what the agent logs after this put counts.
+    let first_log = lab.out.join("agent-3.err.log");
+    let before = std::fs::read_to_string(&first_log).map_or(0, |t| t.len());
+    session
+        .put(format!("{ns}/robot/3/cmd"), "not a command")
+        .await
+        .expect("put");
+    lab.wait_while_running("the first agent's warning", Duration::from_secs(10), || {
+        std::fs::read_to_string(&first_log)
+            .is_ok_and(|t| t.get(before..).is_some_and(|t| t.contains(warning)))
+    });
+    assert!(
+        lab.child("agent-3").try_wait().expect("wait").is_none(),
+        "the first agent for robot 3 stopped on another process's put"
+    );
+    let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+}
+
 /// Runs `lab up` on the paper scenario at time scale 4 with `extra` flags; its
 /// output directory, once the run has succeeded and met the paper acceptance.
 fn lab_up_paper(tag: &str, extra: &[&str]) -> std::path::PathBuf {
