@@ -11,9 +11,12 @@
 #                   kernel without sch_netem, iptables NFQUEUE and `lab netem`)
 #   5. router       the router's container restarted
 #
-# and last, stop-waiting: an agent's container started without its router, so that
-# it waits for it, then `docker-compose stop`: it must stop at SIGTERM within 5 s
-# with exit code 0, not sit out Docker's 10 s grace and be killed.
+# then second-agent: beside a running agent-3 container, `docker-compose run` starts a
+# second agent-3; told by the router that robot 3 is hosted, it must refuse to start
+# (exit 1, naming the token) and the first must keep running; and last, stop-waiting:
+# an agent's container started without its router, so that it waits for it, then
+# `docker-compose stop`: it must stop at SIGTERM within 5 s with exit code 0, not sit
+# out Docker's 10 s grace and be killed.
 #
 # Each run is judged by `lab check` (deploy/lab/src/check.rs): no two robot centres
 # under 0.40 m, the faulty robot reacts as SPEC §5 says, the others keep walking,
@@ -23,7 +26,7 @@
 #
 # Environment: SOCIOFORM_TIME_SCALE (2), SOCIOFORM_LOCALIZATION (truth | vision),
 # SOCIOFORM_TEST_OUT (out/compose-test), SOCIOFORM_CASES (all: "paper disconnect
-# pause kill lossy-link router stop-waiting"), SOCIOFORM_NO_BUILD=1 (use the release binaries
+# pause kill lossy-link router second-agent stop-waiting"), SOCIOFORM_NO_BUILD=1 (use the release binaries
 # already built), SOCIOFORM_IMAGE, CARGO_TARGET_DIR (target). Needs root for nsenter.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,7 +37,7 @@ OUT_ROOT="${SOCIOFORM_TEST_OUT:-$ROOT/out/compose-test}"
 # Absolute: docker-compose reads a relative bind-mount source as a volume's name.
 mkdir -p "$OUT_ROOT"
 OUT_ROOT="$(cd "$OUT_ROOT" && pwd)"
-CASES="${SOCIOFORM_CASES:-paper disconnect pause kill lossy-link router stop-waiting}"
+CASES="${SOCIOFORM_CASES:-paper disconnect pause kill lossy-link router second-agent stop-waiting}"
 FAULT_AT=12      # simulated s: every robot is walking then
 FAULT_WALL_S=5   # how long a fault lasts (wall s)
 RUN_DEADLINE_S=300
@@ -353,6 +356,45 @@ run_case() {
   return 0
 }
 
+# One robot, one agent, through the router: agent-3's container up (with its router),
+# then `docker-compose run` of a second agent-3. The router answers the second one's
+# question for every client, so it must exit 1 within its --host-wait (3 s) plus its
+# start, naming the token, and the first container must still run, not restarted.
+second_agent_case() {
+  local out="$OUT_ROOT/second-agent" why="" first="" rc="" took="" t0 ns="${SOCIOFORM_NAMESPACE:-socioform}"
+  rm -rf "$out"
+  mkdir -p "$out"
+  say "case second-agent: router and agent-3 up, then a second agent-3"
+  if ! SOCIOFORM_OUT="$out" compose up -d agent-3 >"$out/compose-up.log" 2>&1; then
+    why="docker-compose up failed (see $out/compose-up.log)"
+  elif ! probe_until 60 alive agent/3 --timeout 5 >/dev/null; then
+    why="agent-3's token never appeared"
+  else
+    first="$(cid agent-3)"
+    t0="$(now)"
+    rc=0
+    SOCIOFORM_OUT="$out" timeout 60 "${COMPOSE[@]}" -p "$PROJECT" "${FILES[@]}" \
+      run --rm -T --no-deps agent-3 >"$out/second-agent-3.log" 2>&1 || rc=$?
+    took="$(elapsed "$t0" "$(now)")"
+    docker logs "$first" >"$out/agent-3.log" 2>&1 || true
+    if [[ "$rc" != 1 ]]; then
+      why="the second agent-3 exited with $rc (124: still running after 60 s)"
+    elif ! grep -qF "error: robot 3 already hosted by another live agent (token $ns/alive/agent/3)" \
+      "$out/second-agent-3.log"; then
+      why="the second agent-3 did not say why it refused: $(tail -2 "$out/second-agent-3.log" | tr '\n' ' ')"
+    elif [[ "$(state "$first" '{{.State.Running}} {{.RestartCount}}')" != "true 0" ]]; then
+      why="the first agent-3 stopped or restarted: $(state "$first" '{{.State.Status}} {{.RestartCount}}')"
+    elif ! probe alive agent/3 --timeout 5 >/dev/null; then
+      why="agent-3's token is gone after the second one refused"
+    fi
+  fi
+  teardown
+  local kept=""
+  [[ -z "$why" ]] && kept=", the first kept running"
+  record second-agent "a second agent-3 beside the running one: exit code ${rc:-?} after ${took:-?} s$kept" \
+    "${why:+$why (outputs: $out)}"
+}
+
 # An agent's container waiting for a router that is not there (`--no-deps`), stopped:
 # SIGTERM must end it at once with exit code 0 (it is the container's first process,
 # which the kernel hands only the signals it has a handler for).
@@ -403,6 +445,7 @@ for c in $CASES; do
     kill) run_case kill kill agent-3 3 stop ;;
     lossy-link) run_case lossy-link lossy-link agent-4 4 degrade ;;
     router) run_case router router router all stop ;;
+    second-agent) second_agent_case ;;
     stop-waiting) stop_waiting_case ;;
     *)
       echo "error: unknown case $c" >&2
