@@ -82,15 +82,19 @@ async fn ask(
         Question::Alive { token } => {
             let (role, id) = split_token(&token)?;
             let key = keys.alive(role, id);
-            // Zenoh's own query timeout; the --timeout deadline around it is the one that counts.
-            let (live, _) = bus.live_tokens(&key, Duration::from_secs(10)).await?;
-            match live.first() {
-                Some(found) => {
-                    println!("{found}");
-                    Ok(())
+            let replies = bus
+                .session
+                .liveliness()
+                .get(&key)
+                .await
+                .map_err(|e| anyhow!("liveliness query {key}: {e}"))?;
+            while let Ok(reply) = replies.recv_async().await {
+                if reply.result().is_ok() {
+                    println!("{key}");
+                    return Ok(());
                 }
-                None => bail!("no liveliness token {key}"),
             }
+            bail!("no liveliness token {key}")
         }
         Question::Clock { running, at_least } => {
             let at_least = at_least.unwrap_or(f64::NEG_INFINITY);
