@@ -499,14 +499,19 @@ async fn wait_for_hosts_to_go(
         }
     }
     let deadline = Instant::now() + wait;
-    let mut warned = false;
+    let (mut warned, mut said_incomplete) = (false, false);
     loop {
-        let (taken, complete) = hosted_elsewhere(bus, keys, ids).await?;
-        if !complete {
+        let (taken, complete) = tokio::select! {
+            biased;
+            _ = &mut *shutdown => return Ok(false),
+            answer = hosted_elsewhere(bus, keys, ids) => answer?,
+        };
+        if !complete && !said_incomplete {
             tracing::warn!(
                 "not every process answered within {HOSTS_QUERY:?} whether it hosts {}",
                 robots_named(ids)
             );
+            said_incomplete = true;
         }
         if taken.is_empty() {
             if warned {
