@@ -357,9 +357,11 @@ run_case() {
 }
 
 # One robot, one agent, through the router: agent-3's container up (with its router),
-# then `docker-compose run` of a second agent-3. The router answers the second one's
-# question for every client, so it must exit 1 within its --host-wait (3 s) plus its
-# start, naming the token, and the first container must still run, not restarted.
+# then `docker-compose run` of a second agent-3 (stdin from /dev/null: compose's `run`
+# attaches it, and under `timeout` a terminal's would stop it). The router answers the
+# second one's question for every client, so it must exit 1 after its --host-wait
+# (3 s) plus its start, naming the token, having put nothing, and the first container
+# must still run, not restarted.
 second_agent_case() {
   local out="$OUT_ROOT/second-agent" why="" first="" rc="" took="" t0 ns="${SOCIOFORM_NAMESPACE:-socioform}"
   rm -rf "$out"
@@ -374,7 +376,7 @@ second_agent_case() {
     t0="$(now)"
     rc=0
     SOCIOFORM_OUT="$out" timeout 60 "${COMPOSE[@]}" -p "$PROJECT" "${FILES[@]}" \
-      run --rm -T --no-deps agent-3 >"$out/second-agent-3.log" 2>&1 || rc=$?
+      run --rm -T --no-deps agent-3 </dev/null >"$out/second-agent-3.log" 2>&1 || rc=$?
     took="$(elapsed "$t0" "$(now)")"
     docker logs "$first" >"$out/agent-3.log" 2>&1 || true
     if [[ "$rc" != 1 ]]; then
@@ -382,6 +384,10 @@ second_agent_case() {
     elif ! grep -qF "error: robot 3 already hosted by another live agent (token $ns/alive/agent/3)" \
       "$out/second-agent-3.log"; then
       why="the second agent-3 did not say why it refused: $(tail -2 "$out/second-agent-3.log" | tr '\n' ' ')"
+    elif ! awk -v t="$took" 'BEGIN { exit !(t >= 3) }'; then
+      why="the second agent-3 refused after $took s, before its --host-wait (3 s) for the first to go"
+    elif grep -qF "another process puts on robot 3's command key" "$out/agent-3.log"; then
+      why="the first agent-3 heard another process's command: the refused one put one"
     elif [[ "$(state "$first" '{{.State.Running}} {{.RestartCount}}')" != "true 0" ]]; then
       why="the first agent-3 stopped or restarted: $(state "$first" '{{.State.Status}} {{.RestartCount}}')"
     elif ! probe alive agent/3 --timeout 5 >/dev/null; then
