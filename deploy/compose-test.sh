@@ -108,7 +108,7 @@ say "compose: ${COMPOSE[*]} ($("${COMPOSE[@]}" version --short 2>/dev/null || ec
 # Asks the lab over the router's published port (socioform-probe, see its --help).
 probe() {
   "$BIN/socioform-probe" --mode client --connect "tcp/127.0.0.1:$PORT" \
-    --no-multicast-scouting "$@" 2>/dev/null
+    --no-multicast-scouting --namespace "${SOCIOFORM_NAMESPACE:-socioform}" "$@" 2>/dev/null
 }
 # The same, retried until it answers or DEADLINE (s) passes (the router may be coming back).
 probe_until() {
