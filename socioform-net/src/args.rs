@@ -97,38 +97,22 @@ impl ZenohArgs {
         Ok(c)
     }
 
-    /// How many links the session is to make at its start: one per endpoint of
-    /// `connect/endpoints` (as a list) for a peer or a router, at most one for a
-    /// client (it links to one router of those it is given). 0 when the
-    /// endpoints are given per mode or cannot be read.
-    pub fn links_to_make(&self) -> usize {
-        let Ok(c) = self.config() else { return 0 };
-        let endpoints = c
-            .get_json("connect/endpoints")
-            .ok()
-            .and_then(|j| serde_json::from_str::<serde_json::Value>(&j).ok())
-            .and_then(|v| v.as_array().map(Vec::len))
-            .unwrap_or(0);
-        let client = c
-            .get_json("mode")
-            .is_ok_and(|m| m.trim_matches('"') == "client");
-        if client {
-            endpoints.min(1)
-        } else {
-            endpoints
-        }
-    }
-
     /// Opens the Zenoh session.
     pub async fn open(&self) -> anyhow::Result<zenoh::Session> {
+        Ok(self.open_bus().await?.session)
+    }
+
+    /// Opens the Zenoh session as a [`crate::Bus`] that knows how many links the
+    /// session is to make at its start ([`links_to_make`]).
+    pub async fn open_bus(&self) -> anyhow::Result<crate::Bus> {
         let config = self.config()?;
+        let links = links_to_make(&config);
         // A client waits here for its router (the compose lab's `timeout_ms: -1`):
         // the line says what the process is waiting for.
-        let mode = config.get_json("mode").unwrap_or_default();
         let connect = config.get_json("connect/endpoints").unwrap_or_default();
         tracing::info!(
             // Unset, the mode is Zenoh's default.
-            mode = match mode.trim_matches('"') {
+            mode = match mode_of(&config).as_str() {
                 "" | "null" => "peer",
                 m => m,
             },
@@ -145,9 +129,35 @@ impl ZenohArgs {
                 let _ = tx.send(zenoh::Wait::wait(zenoh::open(config)));
             })
             .context("start the thread that opens the Zenoh session")?;
-        rx.await
+        let session = rx
+            .await
             .map_err(|_| anyhow!("the thread opening the Zenoh session ended"))?
-            .map_err(|e| anyhow!("open Zenoh session: {e}"))
+            .map_err(|e| anyhow!("open Zenoh session: {e}"))?;
+        Ok(crate::Bus::new(session).making_links(links))
+    }
+}
+
+/// The mode `config` sets, without its quotes ("" or "null" when unset).
+fn mode_of(config: &zenoh::Config) -> String {
+    let mode = config.get_json("mode").unwrap_or_default();
+    mode.trim_matches('"').to_string()
+}
+
+/// How many links a session opened with `config` is to make at its start: one
+/// per endpoint of `connect/endpoints` (as a list) for a peer or a router, at
+/// most one for a client (it links to one router of those it is given). 0 when
+/// the endpoints are given per mode.
+fn links_to_make(config: &zenoh::Config) -> usize {
+    let endpoints = config
+        .get_json("connect/endpoints")
+        .ok()
+        .and_then(|j| serde_json::from_str::<serde_json::Value>(&j).ok())
+        .and_then(|v| v.as_array().map(Vec::len))
+        .unwrap_or(0);
+    if mode_of(config) == "client" {
+        endpoints.min(1)
+    } else {
+        endpoints
     }
 }
 
@@ -208,7 +218,9 @@ mod tests {
             Cli::try_parse_from(std::iter::once("test").chain(args.iter().copied()))
                 .expect("arguments parse")
                 .zenoh
-                .links_to_make()
+                .config()
+                .map(|c| links_to_make(&c))
+                .expect("config")
         };
         assert_eq!(links(&[]), 0);
         let two = [

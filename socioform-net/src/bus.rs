@@ -51,7 +51,7 @@ pub struct Bus {
     pub session: Session,
     pub drops: Drops,
     /// How many links the session was configured to make at its start
-    /// ([`crate::ZenohArgs::links_to_make`]).
+    /// ([`crate::ZenohArgs::open_bus`]).
     links_to_make: usize,
 }
 

@@ -74,12 +74,12 @@ where
     Fut: std::future::Future<Output = anyhow::Result<T>>,
 {
     let keys = zenoh.keys()?;
-    let session = tokio::select! {
+    let bus = tokio::select! {
         biased;
         _ = stop.wait() => return Err(StoppedBeforeOpen.into()),
-        s = zenoh.open() => s?,
+        b = zenoh.open_bus() => b?,
     };
-    let bus = crate::Bus::new(session.clone()).making_links(zenoh.links_to_make());
+    let session = bus.session.clone();
     let out = f(bus, keys, stop.wait()).await;
     let _ = tokio::time::timeout(std::time::Duration::from_secs(2), session.close()).await;
     out
