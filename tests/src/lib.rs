@@ -504,6 +504,30 @@ pub fn assert_paper_acceptance(report: &serde_json::Value) {
     assert_eq!(f("/body_overlaps/total"), 0.0, "body overlaps");
 }
 
+/// Whether the liveliness token `key` is there, as `session` hears it (with its
+/// history: a token declared before counts), kept up to date as long as the
+/// returned subscriber lives.
+pub async fn watch_token(
+    session: &zenoh::Session,
+    key: String,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    std::sync::Arc<std::sync::Mutex<bool>>,
+) {
+    let alive = std::sync::Arc::new(std::sync::Mutex::new(false));
+    let a2 = alive.clone();
+    let sub = session
+        .liveliness()
+        .declare_subscriber(key)
+        .history(true)
+        .callback(move |s| {
+            *a2.lock().expect("lock") = s.kind() == zenoh::sample::SampleKind::Put;
+        })
+        .await
+        .expect("liveliness");
+    (sub, alive)
+}
+
 #[cfg(test)]
 mod port_tests {
     use super::*;

@@ -5,7 +5,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use socioform_tests::{
-    assert_paper_acceptance, binary, read_trajectories, run, scenario, scratch, workspace, LiveLab,
+    assert_paper_acceptance, binary, read_trajectories, run, scenario, scratch, watch_token,
+    workspace, LiveLab,
 };
 use socioform_wire::{
     decode, Clock, CmdBatch, Message, ObstaclePose, PoseBatch, Reference, RobotPose, RobotState,
@@ -232,17 +233,7 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
     let mut lab = LiveLab::start("paper-fig10", 2.0, &[1, 2, 3, 4], "one-host");
     let ns = lab.namespace.clone();
     let session = lab.session().await;
-    let live = Arc::new(Mutex::new(false));
-    let l2 = live.clone();
-    let _token = session
-        .liveliness()
-        .declare_subscriber(format!("{ns}/alive/agent/3"))
-        .history(true)
-        .callback(move |s| {
-            *l2.lock().expect("lock") = s.kind() == zenoh::sample::SampleKind::Put;
-        })
-        .await
-        .expect("liveliness");
+    let (_token, live) = watch_token(&session, format!("{ns}/alive/agent/3")).await;
     lab.wait_while_running("agent 3's token", Duration::from_secs(30), || {
         *live.lock().expect("lock")
     });

@@ -7,7 +7,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use socioform_core::Vec2;
-use socioform_tests::{assert_paper_acceptance, binary, free_port, scenario, scratch, workspace};
+use socioform_tests::{
+    assert_paper_acceptance, binary, free_port, scenario, scratch, watch_token, workspace,
+};
 use socioform_vision::render::{Kind, Renderer, Thing};
 use socioform_wire::camera::{encode_frame, Frame, FRAME_ENCODING};
 use socioform_wire::{decode, ObstaclePose, PoseBatch, RobotPose};
@@ -61,17 +63,7 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
         })
         .await
         .expect("subscribe");
-    let alive = Arc::new(Mutex::new(false));
-    let a2 = alive.clone();
-    let _token = session
-        .liveliness()
-        .declare_subscriber(format!("{ns}/alive/vlm-server/0"))
-        .history(true)
-        .callback(move |s| {
-            *a2.lock().expect("lock") = s.kind() == zenoh::sample::SampleKind::Put;
-        })
-        .await
-        .expect("liveliness");
+    let (_token, alive) = watch_token(&session, format!("{ns}/alive/vlm-server/0")).await;
 
     let mut child = std::process::Command::new(binary("vlm-server"))
         .arg("--scenario")
