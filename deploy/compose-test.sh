@@ -64,27 +64,89 @@ if [[ "${SOCIOFORM_LOCALIZATION:-truth}" == vision ]]; then
 fi
 compose() { "${COMPOSE[@]}" -p "$PROJECT" "${FILES[@]}" "$@"; }
 
+# Takes the lab down and sees that it is gone: a container or network of the project
+# that `down` left behind (its log says why) is shown and removed, so that the next
+# case starts on a clean engine and the cause is in the output.
 teardown() {
+  local left down_log
   if [[ -n "${NETEM_PID:-}" ]]; then kill -TERM "$NETEM_PID" 2>/dev/null || true; fi
-  compose down --volumes --remove-orphans --timeout 5 >/dev/null 2>&1 || true
+  down_log="$(compose down --volumes --remove-orphans --timeout 5 2>&1)" || true
+  left="$(docker ps -aq --filter "label=com.docker.compose.project=$PROJECT")"
+  if [[ -n "$left" ]]; then
+    say "warning: docker-compose down left containers of $PROJECT; removing them:"
+    docker ps -a --filter "label=com.docker.compose.project=$PROJECT" \
+      --format '    {{.Names}} {{.Status}}' >&2
+    printf '    down: %s\n' "$(tail -3 <<<"$down_log")" >&2
+    # shellcheck disable=SC2086 # one id per word
+    docker rm -f $left >/dev/null 2>&1 || true
+  fi
+  left="$(docker network ls -q --filter "label=com.docker.compose.project=$PROJECT")"
+  if [[ -n "$left" ]]; then
+    say "warning: docker-compose down left networks of $PROJECT; removing them"
+    # shellcheck disable=SC2086 # one id per word
+    docker network rm $left >/dev/null 2>&1 || true
+  fi
 }
 trap 'teardown; rm -f "${TMP_ERR:-}"' EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
-# A port on the host's 127.0.0.1 nobody listens on, for the router's published port.
+# Every socket on the host bound to local TCP port $1 (listening, connected or in
+# TIME_WAIT), one per line: empty when the port is free to publish.
+port_users() { ss -Htanp "( sport = :$1 )" 2>/dev/null || true; }
+# A port on the host's 127.0.0.1 for the router's published port, as `lab up` picks
+# its ports (deploy/lab/src/port.rs): just below the kernel's ephemeral range, and
+# with no socket on it now. The probes below connect to the port again and again,
+# also while no router listens on it (before `up`, while the router is down); in the
+# ephemeral range, one of those connections is in time handed the port itself as its
+# source port and connects to itself, and its TIME_WAIT then holds the port against
+# docker's bind for 60 s. Measured here: loops of connections to closed ports of the
+# range connected to themselves at the 1457th, 3865th and 11813th, and `docker run -p`
+# on each port then failed, "listen tcp4 127.0.0.1:P: bind: address already in use"
+# (Zenoh's connections, like those, are made without SO_REUSEADDR). One CI run had
+# `up` fail so, it seems (its logs were not kept), for the three cases in a row that
+# publish the port, the one after them, which does not, passing.
 free_port() {
-  local p
-  for _ in $(seq 50); do
-    p=$((20000 + RANDOM % 40000))
-    if ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then
+  local low=32768 p room=8192
+  read -r low _ </proc/sys/net/ipv4/ip_local_port_range 2>/dev/null || true
+  ((low > 1024 + room)) || room=$((low - 1025))
+  for _ in $(seq 100); do
+    p=$((low - 1 - RANDOM % room))
+    if [[ -z "$(port_users "$p")" ]] && ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then
       echo "$p"
       return 0
     fi
   done
   return 1
 }
-PORT="$(free_port)"
+PORT="$(free_port)" || {
+  echo "error: no free port for the router below the ephemeral range" >&2
+  exit 1
+}
+# Before each `up`: the router's port is still free, or another is taken (said, with
+# what holds it: a socket of the host's, or one a lab left, is no fault of the lab's
+# next run, but it is worth knowing).
+ensure_port() {
+  local users
+  users="$(port_users "$PORT")"
+  [[ -z "$users" ]] && return 0
+  say "warning: the router's port 127.0.0.1:$PORT is held by:"
+  printf '    %s\n' "$users" >&2
+  PORT="$(free_port)" || return 1
+  export SOCIOFORM_ROUTER_PORT="$PORT"
+  say "the router's port is now 127.0.0.1:$PORT"
+}
+# Why `up` failed: its first ERROR line for the summary, its last lines and the
+# router port's sockets in the output (CI keeps only what is printed).
+up_failed() {
+  local log="$1" first
+  first="$(grep -m1 -iE '^error|error:' "$log" || tail -1 "$log")"
+  first="${first:0:300}"
+  say "docker-compose up failed; the last lines of $log:"
+  tail -15 "$log" | sed 's/^/    /' >&2
+  say "sockets on the router's port 127.0.0.1:$PORT: $(port_users "$PORT" | tr '\n' ';')"
+  echo "docker-compose up failed${first:+: $first} (see $log)"
+}
 export SOCIOFORM_ROUTER_PORT="$PORT" SOCIOFORM_TIME_SCALE="$TIME_SCALE"
 
 say "building the image (deploy/build-image.sh)"
@@ -274,11 +336,14 @@ run_case() {
   say "case $name: up"
   # Watch for the robots' first steps from before `up`: the probe retries until the
   # router answers, hears the poses of the gathering lab, and returns at the first step.
-  (probe_until 240 moving --timeout 240 >"$out/moving.txt" && now >"$out/moving.wall") &
+  ensure_port
+  (probe_until 240 moving --timeout 240 >"$out/moving.txt" && now >"$out/moving.wall") 2>/dev/null &
   local watcher=$!
   t_up="$(now)"
   if ! SOCIOFORM_OUT="$out" compose up -d >"$out/compose-up.log" 2>&1; then
-    why="docker-compose up failed (see $out/compose-up.log)"
+    why="$(up_failed "$out/compose-up.log")"
+    # The watcher and the probe it is running (which would try the port for 240 s).
+    pkill -TERM -P "$watcher" 2>/dev/null || true
     kill "$watcher" 2>/dev/null || true
     wait "$watcher" 2>/dev/null || true
   elif ! wait "$watcher"; then
@@ -367,8 +432,9 @@ second_agent_case() {
   rm -rf "$out"
   mkdir -p "$out"
   say "case second-agent: router and agent-3 up, then a second agent-3"
+  ensure_port
   if ! SOCIOFORM_OUT="$out" compose up -d agent-3 >"$out/compose-up.log" 2>&1; then
-    why="docker-compose up failed (see $out/compose-up.log)"
+    why="$(up_failed "$out/compose-up.log")"
   elif ! probe_until 60 alive agent/3 --timeout 5 >/dev/null; then
     why="agent-3's token never appeared"
   else
@@ -410,7 +476,7 @@ stop_waiting_case() {
   mkdir -p "$out"
   say "case stop-waiting: agent-1 up without its router"
   if ! SOCIOFORM_OUT="$out" compose up -d --no-deps agent-1 >"$out/compose-up.log" 2>&1; then
-    why="docker-compose up failed (see $out/compose-up.log)"
+    why="$(up_failed "$out/compose-up.log")"
   else
     id="$(cid agent-1)"
     end=$((SECONDS + 60))
