@@ -309,6 +309,23 @@ lift_lossy-link() {
 apply_router() { docker stop --time 5 "$(cid router)" >/dev/null; }
 lift_router() { docker start "$(cid router)" >/dev/null; }
 
+# After a failed case, what its outputs hold that says why (CI keeps only what is
+# printed, not the outputs): lab check's lines, then the lab's warnings and errors
+# and its last lines.
+show_failure() {
+  local out="$1" f
+  for f in check.txt second-agent-3.log agent-3.log agent-1.log; do
+    [[ -s "$out/$f" ]] || continue
+    say "$out/$f (last lines):"
+    tail -12 "$out/$f" | cut -c1-300 | sed 's/^/    /' >&2
+  done
+  if [[ -s "$out/compose.log" ]]; then
+    say "$out/compose.log: its warnings and errors (the first 20), then its last lines:"
+    grep -m20 -E ' (WARN|ERROR) |panicked' "$out/compose.log" | cut -c1-300 | sed 's/^/    /' >&2 || true
+    tail -15 "$out/compose.log" | cut -c1-300 | sed 's/^/    /' >&2
+  fi
+}
+
 PASSED=0
 FAILED=0
 SUMMARY=()
@@ -417,6 +434,7 @@ run_case() {
   [[ -n "$figures" ]] && line="$line; $figures"
   [[ -n "$NOTE" ]] && line="$line; $NOTE"
   record "$name" "$line" "${why:+$why (outputs: $out)}"
+  [[ -z "$why" ]] || show_failure "$out"
   [[ "$name" == paper && -z "$why" ]] && BASELINE="$out"
   return 0
 }
@@ -465,6 +483,7 @@ second_agent_case() {
   [[ -z "$why" ]] && kept=", the first kept running"
   record second-agent "a second agent-3 beside the running one: exit code ${rc:-?} after ${took:-?} s$kept" \
     "${why:+$why (outputs: $out)}"
+  [[ -z "$why" ]] || show_failure "$out"
 }
 
 # An agent's container waiting for a router that is not there (`--no-deps`), stopped:
@@ -506,6 +525,7 @@ stop_waiting_case() {
   teardown
   record stop-waiting "docker-compose stop of an agent waiting for its router: ${took:-?} s, exit code ${rc:-?}" \
     "${why:+$why (outputs: $out)}"
+  [[ -z "$why" ]] || show_failure "$out"
 }
 
 mkdir -p "$OUT_ROOT"
