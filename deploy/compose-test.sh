@@ -41,7 +41,8 @@ CASES="${SOCIOFORM_CASES:-paper disconnect pause kill lossy-link router second-a
 FAULT_AT=12      # simulated s: every robot is walking then
 FAULT_WALL_S=5   # how long a fault lasts (wall s)
 RUN_DEADLINE_S=300
-PROJECT="socioform-test-$$"
+# The pid and a random number: jobs in other pid namespaces may share the engine.
+PROJECT="socioform-test-$$-$RANDOM"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
 BIN="$(cd "$CARGO_TARGET_DIR" 2>/dev/null && pwd || echo "$CARGO_TARGET_DIR")/release"
 
@@ -71,16 +72,16 @@ teardown() {
   local left down_log
   if [[ -n "${NETEM_PID:-}" ]]; then kill -TERM "$NETEM_PID" 2>/dev/null || true; fi
   down_log="$(compose down --volumes --remove-orphans --timeout 5 2>&1)" || true
-  left="$(docker ps -aq --filter "label=com.docker.compose.project=$PROJECT")"
+  left="$(docker ps -aq --filter "label=com.docker.compose.project=$PROJECT" 2>/dev/null)" || true
   if [[ -n "$left" ]]; then
     say "warning: docker-compose down left containers of $PROJECT; removing them:"
     docker ps -a --filter "label=com.docker.compose.project=$PROJECT" \
-      --format '    {{.Names}} {{.Status}}' >&2
-    printf '    down: %s\n' "$(tail -3 <<<"$down_log")" >&2
+      --format '    {{.Names}} {{.Status}}' >&2 || true
+    tail -3 <<<"$down_log" | sed 's/^/    down: /' >&2
     # shellcheck disable=SC2086 # one id per word
     docker rm -f $left >/dev/null 2>&1 || true
   fi
-  left="$(docker network ls -q --filter "label=com.docker.compose.project=$PROJECT")"
+  left="$(docker network ls -q --filter "label=com.docker.compose.project=$PROJECT" 2>/dev/null)" || true
   if [[ -n "$left" ]]; then
     say "warning: docker-compose down left networks of $PROJECT; removing them"
     # shellcheck disable=SC2086 # one id per word
@@ -91,12 +92,19 @@ trap 'teardown; rm -f "${TMP_ERR:-}"' EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM
 
-# Every socket on the host bound to local TCP port $1 (listening, connected or in
-# TIME_WAIT), one per line: empty when the port is free to publish.
-port_users() { ss -Htanp "( sport = :$1 )" 2>/dev/null || true; }
+# Every socket on the host bound to local port $1 (TCP listening, connected or in
+# TIME_WAIT, and UDP: `lab up` and socioform's tests claim their ports of the same
+# window by holding the UDP port of the number), one per line: empty when the port
+# is free to publish.
+if ! command -v ss >/dev/null; then
+  echo "error: ss (Debian's iproute2) is needed to see that the router's port is free" >&2
+  exit 1
+fi
+port_users() { ss -Htuanp "( sport = :$1 )" 2>/dev/null || true; }
 # A port on the host's 127.0.0.1 for the router's published port, as `lab up` picks
-# its ports (deploy/lab/src/port.rs): just below the kernel's ephemeral range, and
-# with no socket on it now. The probes below connect to the port again and again,
+# its ports (deploy/lab/src/port.rs): one of the 8192 just below the kernel's
+# ephemeral range (just above it where there is no room below), with no socket on it
+# now. The probes below connect to the port again and again,
 # also while no router listens on it (before `up`, while the router is down); in the
 # ephemeral range, one of those connections is in time handed the port itself as its
 # source port and connects to itself, and its TIME_WAIT then holds the port against
@@ -107,11 +115,18 @@ port_users() { ss -Htanp "( sport = :$1 )" 2>/dev/null || true; }
 # `up` fail so, it seems (its logs were not kept), for the three cases in a row that
 # publish the port, the one after them, which does not, passing.
 free_port() {
-  local low=32768 p room=8192
-  read -r low _ </proc/sys/net/ipv4/ip_local_port_range 2>/dev/null || true
-  ((low > 1024 + room)) || room=$((low - 1025))
+  local low=32768 high=60999 p first room=8192
+  read -r low high 2>/dev/null </proc/sys/net/ipv4/ip_local_port_range || true
+  if ((low >= 1024 + room)); then
+    first=$((low - room))
+  elif ((high <= 65535 - room)); then
+    first=$((high + 1))
+  else
+    echo "error: the ephemeral range $low-$high leaves no 8192 ports outside it" >&2
+    return 1
+  fi
   for _ in $(seq 100); do
-    p=$((low - 1 - RANDOM % room))
+    p=$((first + (RANDOM * 32768 + RANDOM) % room))
     if [[ -z "$(port_users "$p")" ]] && ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then
       echo "$p"
       return 0
@@ -120,7 +135,7 @@ free_port() {
   return 1
 }
 PORT="$(free_port)" || {
-  echo "error: no free port for the router below the ephemeral range" >&2
+  echo "error: no free port for the router outside the ephemeral range" >&2
   exit 1
 }
 # Before each `up`: the router's port is still free, or another is taken (said, with
@@ -131,8 +146,11 @@ ensure_port() {
   users="$(port_users "$PORT")"
   [[ -z "$users" ]] && return 0
   say "warning: the router's port 127.0.0.1:$PORT is held by:"
-  printf '    %s\n' "$users" >&2
-  PORT="$(free_port)" || return 1
+  sed 's/^/    /' <<<"$users" >&2
+  PORT="$(free_port)" || {
+    echo "error: no free port for the router outside the ephemeral range" >&2
+    exit 1
+  }
   export SOCIOFORM_ROUTER_PORT="$PORT"
   say "the router's port is now 127.0.0.1:$PORT"
 }
@@ -359,9 +377,12 @@ run_case() {
   t_up="$(now)"
   if ! SOCIOFORM_OUT="$out" compose up -d >"$out/compose-up.log" 2>&1; then
     why="$(up_failed "$out/compose-up.log")"
-    # The watcher and the probe it is running (which would try the port for 240 s).
+    # The watcher and the probe it is running (which would try the port for 240 s):
+    # stopped first, so that it starts no other probe in between.
+    kill -STOP "$watcher" 2>/dev/null || true
     pkill -TERM -P "$watcher" 2>/dev/null || true
-    kill "$watcher" 2>/dev/null || true
+    kill -TERM "$watcher" 2>/dev/null || true
+    kill -CONT "$watcher" 2>/dev/null || true
     wait "$watcher" 2>/dev/null || true
   elif ! wait "$watcher"; then
     why="the robots never moved"
@@ -478,6 +499,7 @@ second_agent_case() {
       why="agent-3's token is gone after the second one refused"
     fi
   fi
+  compose logs --no-color >"$out/compose.log" 2>&1 || true
   teardown
   local kept=""
   [[ -z "$why" ]] && kept=", the first kept running"
@@ -522,6 +544,7 @@ stop_waiting_case() {
       fi
     fi
   fi
+  compose logs --no-color >"$out/compose.log" 2>&1 || true
   teardown
   record stop-waiting "docker-compose stop of an agent waiting for its router: ${took:-?} s, exit code ${rc:-?}" \
     "${why:+$why (outputs: $out)}"
