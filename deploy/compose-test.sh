@@ -140,10 +140,14 @@ PORT="$(free_port)" || {
 }
 # Before each `up`: the router's port is still free, or another is taken (said, with
 # what holds it: a socket of the host's, or one a lab left, is no fault of the lab's
-# next run, but it is worth knowing).
+# next run, but it is worth knowing). A TIME_WAIT of a connection the last lab's
+# router port accepted (its peer another port) does not count: it comes from a
+# listener's socket, made with SO_REUSEADDR, and docker's bind passes over it
+# (measured here: `docker run -p` on such a port started); one connected to itself
+# does count.
 ensure_port() {
   local users
-  users="$(port_users "$PORT")"
+  users="$(port_users "$PORT" | awk '!($2 == "TIME-WAIT" && $5 != $6)')"
   [[ -z "$users" ]] && return 0
   say "warning: the router's port 127.0.0.1:$PORT is held by:"
   sed 's/^/    /' <<<"$users" >&2
