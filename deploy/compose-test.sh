@@ -104,9 +104,8 @@ port_users() { ss -Htuanp "( sport = :$1 )" 2>/dev/null || true; }
 # A port on the host's 127.0.0.1 for the router's published port, as `lab up` picks
 # its ports (deploy/lab/src/port.rs): one of the 8192 just below the kernel's
 # ephemeral range (just above it where there is no room below), with no socket on it
-# now. The probes below connect to the port again and again,
-# also while no router listens on it (before `up`, while the router is down); in the
-# ephemeral range, one of those connections is in time handed the port itself as its
+# now. The probes below connect to the port again and again, also while no router
+# listens on it (before `up`, while the router is down); in the ephemeral range, one of those connections is in time handed the port itself as its
 # source port and connects to itself, and its TIME_WAIT then holds the port against
 # docker's bind for 60 s. Measured here: loops of connections to closed ports of the
 # range connected to themselves at the 1457th, 3865th and 11813th, and `docker run -p`
@@ -127,17 +126,15 @@ free_port() {
   fi
   for _ in $(seq 100); do
     p=$((first + (RANDOM * 32768 + RANDOM) % room))
-    if [[ -z "$(port_users "$p")" ]] && ! (exec 3<>"/dev/tcp/127.0.0.1/$p") 2>/dev/null; then
+    if [[ -z "$(port_users "$p")" ]]; then
       echo "$p"
       return 0
     fi
   done
+  echo "error: no free port for the router outside the ephemeral range ($first-$((first + room - 1)))" >&2
   return 1
 }
-PORT="$(free_port)" || {
-  echo "error: no free port for the router outside the ephemeral range" >&2
-  exit 1
-}
+PORT="$(free_port)" || exit 1
 # Before each `up`: the router's port is still free, or another is taken (said, with
 # what holds it: a socket of the host's, or one a lab left, is no fault of the lab's
 # next run, but it is worth knowing). A TIME_WAIT of a connection the last lab's
@@ -151,10 +148,7 @@ ensure_port() {
   [[ -z "$users" ]] && return 0
   say "warning: the router's port 127.0.0.1:$PORT is held by:"
   sed 's/^/    /' <<<"$users" >&2
-  PORT="$(free_port)" || {
-    echo "error: no free port for the router outside the ephemeral range" >&2
-    exit 1
-  }
+  PORT="$(free_port)" || exit 1
   export SOCIOFORM_ROUTER_PORT="$PORT"
   say "the router's port is now 127.0.0.1:$PORT"
 }
@@ -353,16 +347,25 @@ FAILED=0
 SUMMARY=()
 BASELINE=""
 
-# record NAME LINE WHY: one summary line, PASS when WHY is empty.
+# record NAME LINE WHY OUT: one summary line, PASS when WHY is empty; a failure
+# names OUT, the case's outputs, and shows what they say of why.
 record() {
   if [[ -z "$3" ]]; then
     PASSED=$((PASSED + 1))
     SUMMARY+=("PASS  $(printf '%-11s' "$1") $2")
+    say "${SUMMARY[-1]}"
   else
     FAILED=$((FAILED + 1))
-    SUMMARY+=("FAIL  $(printf '%-11s' "$1") $2 — $3")
+    SUMMARY+=("FAIL  $(printf '%-11s' "$1") $2 — $3 (outputs: $4)")
+    say "${SUMMARY[-1]}"
+    show_failure "$4"
   fi
-  say "${SUMMARY[-1]}"
+}
+
+# The lab's logs into OUT/compose.log, then the lab torn down.
+end_lab() {
+  compose logs --no-color >"$1/compose.log" 2>&1 || true
+  teardown
 }
 
 # run_case NAME [FAULT SERVICE FAULTY EXPECT]
@@ -436,8 +439,7 @@ run_case() {
       why="sim-world exited with $rc"
     fi
   fi
-  compose logs --no-color >"$out/compose.log" 2>&1 || true
-  teardown
+  end_lab "$out"
   if [[ -z "$why" ]]; then
     local check=("$BIN/lab" check --out "$out")
     [[ -n "$BASELINE" && "$BASELINE" != "$out" ]] && check+=(--baseline "$BASELINE")
@@ -458,8 +460,7 @@ run_case() {
   [[ -n "$fault" && -n "${t0:-}" ]] && line="$line; fault t = ${t0}–${t1:-?} s (applied by ${t0b:-?} s)"
   [[ -n "$figures" ]] && line="$line; $figures"
   [[ -n "$NOTE" ]] && line="$line; $NOTE"
-  record "$name" "$line" "${why:+$why (outputs: $out)}"
-  [[ -z "$why" ]] || show_failure "$out"
+  record "$name" "$line" "$why" "$out"
   [[ "$name" == paper && -z "$why" ]] && BASELINE="$out"
   return 0
 }
@@ -503,13 +504,11 @@ second_agent_case() {
       why="agent-3's token is gone after the second one refused"
     fi
   fi
-  compose logs --no-color >"$out/compose.log" 2>&1 || true
-  teardown
+  end_lab "$out"
   local kept=""
   [[ -z "$why" ]] && kept=", the first kept running"
   record second-agent "a second agent-3 beside the running one: exit code ${rc:-?} after ${took:-?} s$kept" \
-    "${why:+$why (outputs: $out)}"
-  [[ -z "$why" ]] || show_failure "$out"
+    "$why" "$out"
 }
 
 # An agent's container waiting for a router that is not there (`--no-deps`), stopped:
@@ -548,11 +547,9 @@ stop_waiting_case() {
       fi
     fi
   fi
-  compose logs --no-color >"$out/compose.log" 2>&1 || true
-  teardown
+  end_lab "$out"
   record stop-waiting "docker-compose stop of an agent waiting for its router: ${took:-?} s, exit code ${rc:-?}" \
-    "${why:+$why (outputs: $out)}"
-  [[ -z "$why" ]] || show_failure "$out"
+    "$why" "$out"
 }
 
 mkdir -p "$OUT_ROOT"
