@@ -105,14 +105,16 @@ port_users() { ss -Htuanp "( sport = :$1 )" 2>/dev/null || true; }
 # its ports (deploy/lab/src/port.rs): one of the 8192 just below the kernel's
 # ephemeral range (just above it where there is no room below), with no socket on it
 # now. The probes below connect to the port again and again, also while no router
-# listens on it (before `up`, while the router is down); in the ephemeral range, one of those connections is in time handed the port itself as its
-# source port and connects to itself, and its TIME_WAIT then holds the port against
-# docker's bind for 60 s. Measured here: loops of connections to closed ports of the
-# range connected to themselves at the 1457th, 3865th and 11813th, and `docker run -p`
-# on each port then failed, "listen tcp4 127.0.0.1:P: bind: address already in use"
-# (Zenoh's connections, like those, are made without SO_REUSEADDR). One CI run had
-# `up` fail so, it seems (its logs were not kept), for the three cases in a row that
-# publish the port, the one after them, which does not, passing.
+# listens on it (before `up`, while the router is down); in the ephemeral range, one
+# of those connections is in time handed the port itself as its source port and
+# connects to itself, and its TIME_WAIT then holds the port against docker's bind
+# for 60 s. Measured here: loops of up to 20000 connections to each of five closed
+# ports of the range; three connected to themselves, at the 1457th, 3865th and
+# 11813th, and `docker run -p` on each of those then failed, "listen tcp4
+# 127.0.0.1:P: bind: address already in use" (Zenoh's connections, like those, are
+# made without SO_REUSEADDR). One CI run had `up` fail so, it seems (its logs were
+# not kept), for the three cases in a row that publish the port, the one after
+# them, which does not, passing.
 free_port() {
   local low=32768 high=60999 p first room=8192
   read -r low high 2>/dev/null </proc/sys/net/ipv4/ip_local_port_range || true
