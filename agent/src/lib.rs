@@ -543,33 +543,69 @@ async fn wait_for_hosts_to_go(
     }
 }
 
+/// What robot `id`'s command key heard of other processes' puts: when it last
+/// said so, the puts since, and all of them.
+#[derive(Default)]
+struct ForeignPuts {
+    said_at: Option<Instant>,
+    since_said: u64,
+    total: u64,
+}
+
 /// A subscription to robot `id`'s command key that hears only other processes'
-/// puts, each of which it warns of (at most once every 5 s, with the count).
+/// puts, each of which it warns of (at most once every 5 s, with the count), and
+/// the count it keeps for the agent's last word ([`foreign_puts_at_stop`]).
 async fn foreign_commands(
     bus: &Bus,
     keys: &Keys,
     id: u32,
-) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
+) -> anyhow::Result<(zenoh::pubsub::Subscriber<()>, Arc<Mutex<ForeignPuts>>)> {
     let key = keys.robot_cmd(id);
-    let heard: Mutex<(Option<Instant>, u64)> = Mutex::new((None, 0));
-    bus.session
+    let heard: Arc<Mutex<ForeignPuts>> = Arc::default();
+    let count = heard.clone();
+    let sub = bus
+        .session
         .declare_subscriber(key.clone())
         .allowed_origin(zenoh::sample::Locality::Remote)
         .callback(move |sample| {
             let Ok(mut h) = heard.lock() else { return };
-            h.1 += 1;
-            if h.0.is_none_or(|t| t.elapsed() >= std::time::Duration::from_secs(5)) {
+            h.since_said += 1;
+            h.total += 1;
+            if h
+                .said_at
+                .is_none_or(|t| t.elapsed() >= std::time::Duration::from_secs(5))
+            {
                 tracing::warn!(
                     robot = id,
-                    puts_since_last_said = h.1,
+                    puts_since_last_said = h.since_said,
                     "another process puts on robot {id}'s command key {}: is a second agent hosting robot {id}?",
                     sample.key_expr()
                 );
-                *h = (Some(Instant::now()), 0);
+                h.said_at = Some(Instant::now());
+                h.since_said = 0;
             }
         })
         .await
-        .map_err(|e| anyhow::anyhow!("subscribe {key}: {e}"))
+        .map_err(|e| anyhow::anyhow!("subscribe {key}: {e}"))?;
+    Ok((sub, count))
+}
+
+/// The agent's last word on other processes' puts on its robots' command keys:
+/// those heard since the last warning (puts that stopped within 5 s of it were
+/// not said yet) and all of them, for each robot that heard any.
+fn foreign_puts_at_stop(counts: &[(u32, Arc<Mutex<ForeignPuts>>)]) {
+    for (id, c) in counts {
+        let Ok(c) = c.lock() else { continue };
+        if c.total > 0 {
+            tracing::warn!(
+                robot = id,
+                puts_since_last_said = c.since_said,
+                puts_in_all = c.total,
+                "another process put {} times on robot {id}'s command key while this agent hosted it",
+                c.total
+            );
+        }
+    }
 }
 
 /// "robot 3", "robots 3, 5".
@@ -1154,8 +1190,11 @@ pub async fn run(
     // started with it at the same moment, or joined from a partition, or anything
     // else): the robot hears two controllers. Said, at most once every 5 s a
     // robot; this agent goes on, its own puts are not heard here.
+    let mut foreign = Vec::with_capacity(opts.ids.len());
     for &id in &opts.ids {
-        subs.push(foreign_commands(&bus, &keys, id).await?);
+        let (sub, count) = foreign_commands(&bus, &keys, id).await?;
+        subs.push(sub);
+        foreign.push((id, count));
     }
 
     let mut publishers = HashMap::new();
@@ -1449,6 +1488,7 @@ pub async fn run(
     drop(state_subs);
     drop(expected);
     drop(tokens);
+    foreign_puts_at_stop(&foreign);
     tracing::info!(dropped = ?bus.drops.snapshot(), "agent stopping");
     Ok(())
 }

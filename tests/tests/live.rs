@@ -307,6 +307,33 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
         lab.child("agent-3").try_wait().expect("wait").is_none(),
         "the first agent for robot 3 stopped on another process's put"
     );
+    // A put within 5 s of that warning is not said then; the agent says it, with
+    // the count of all, when it stops.
+    session
+        .put(format!("{ns}/robot/3/cmd"), "not a command either")
+        .await
+        .expect("put");
+    socioform_tests::signal(lab.child("agent-3").id(), "TERM");
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = lab.child("agent-3").try_wait().expect("wait") {
+            break s;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "agent 3 did not stop within 20 s of SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "agent 3 exited with {status}");
+    let last = std::fs::read_to_string(&first_log).expect("agent 3's log");
+    assert!(
+        last.get(before..).is_some_and(|t| t.contains(
+            "another process put 2 times on robot 3's command key while this agent hosted it"
+        )),
+        "agent 3 stopped without counting the two foreign puts: {}",
+        lab.log_tail("agent-3.err", 10)
+    );
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
 }
 
