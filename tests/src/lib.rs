@@ -9,7 +9,7 @@ pub mod fault_lab;
 pub mod fault_proxy;
 pub mod signals;
 
-pub use signals::signal;
+pub use signals::{signal, wait_exit};
 
 use sim_world::metrics::Report;
 use sim_world::run::simulate;

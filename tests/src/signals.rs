@@ -13,6 +13,26 @@ pub fn signal(pid: u32, name: &str) {
     assert!(status.success(), "kill -{name} {pid}: {status}");
 }
 
+/// Waits for `child` (named `name` in the message) to exit, at most `limit`;
+/// its exit status.
+pub fn wait_exit(
+    child: &mut std::process::Child,
+    name: &str,
+    limit: std::time::Duration,
+) -> std::process::ExitStatus {
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            return s;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "{name} did not exit within {limit:?}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// The rows of a trajectories.csv: (t, id, x, y, θ). Panics on any line that is not
 /// a whole row (a torn write), naming it.
 pub fn whole_rows(path: &Path) -> Vec<(f64, u32, f64, f64, f64)> {

@@ -183,17 +183,11 @@ async fn garbage_on_every_key_crashes_nothing_and_reaches_no_robot() {
         socioform_tests::signal(child.id(), "TERM");
     }
     for (name, child) in &mut lab.others {
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = child.try_wait().expect("try_wait") {
-                break s;
-            }
-            assert!(
-                start.elapsed() < Duration::from_secs(20),
-                "{name} did not stop within 20 s of SIGTERM"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        };
+        let status = socioform_tests::wait_exit(
+            child,
+            &format!("{name} (SIGTERM)"),
+            Duration::from_secs(20),
+        );
         assert!(status.success(), "{name} exited with {status}");
     }
 

@@ -227,7 +227,8 @@ async fn a_killed_agent_disappears_within_a_second_and_rejoins_when_restarted() 
 
 /// One robot, one agent: a second agent for a robot that a live agent hosts
 /// refuses to start, having put nothing, and leaves the first one running; a put
-/// of another process's on the robot's command key is warned of by the agent.
+/// of another process's on the robot's command key is warned of by the agent, and
+/// all of them are counted when it stops.
 #[tokio::test(flavor = "multi_thread")]
 async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
     let mut lab = LiveLab::start("paper-fig10", 2.0, &[1, 2, 3, 4], "one-host");
@@ -307,31 +308,48 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
         lab.child("agent-3").try_wait().expect("wait").is_none(),
         "the first agent for robot 3 stopped on another process's put"
     );
-    // A put within 5 s of that warning is not said then; the agent says it, with
-    // the count of all, when it stops.
+    // A put within 5 s of that warning is not said then, but counted: the next
+    // warning, for a put after the 5 s, says both, and the agent's last word
+    // counts all three. (The wait is the agent's own 5 s between warnings, which
+    // began before the test saw the first one; the puts of one session on one key
+    // arrive in order, so the third one's warning comes after the second put was
+    // heard.)
+    let cmd_key = format!("{ns}/robot/3/cmd");
     session
-        .put(format!("{ns}/robot/3/cmd"), "not a command either")
+        .put(&cmd_key, "not a command either")
         .await
         .expect("put");
+    tokio::time::sleep(Duration::from_millis(5100)).await;
+    let before_third = std::fs::read_to_string(&first_log).map_or(0, |t| t.len());
+    session.put(&cmd_key, "nor this").await.expect("put");
+    lab.wait_while_running(
+        "the warning of the third put",
+        Duration::from_secs(10),
+        || {
+            std::fs::read_to_string(&first_log)
+                .is_ok_and(|t| t.get(before_third..).is_some_and(|t| t.contains(warning)))
+        },
+    );
+    let said = std::fs::read_to_string(&first_log).expect("agent 3's log");
+    assert!(
+        said.get(before_third..)
+            .is_some_and(|t| t.contains("puts_since_last_said=2")),
+        "the warning after 5 s does not count the put made within them: {}",
+        lab.log_tail("agent-3.err", 5)
+    );
     socioform_tests::signal(lab.child("agent-3").id(), "TERM");
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = lab.child("agent-3").try_wait().expect("wait") {
-            break s;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "agent 3 did not stop within 20 s of SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = socioform_tests::wait_exit(
+        lab.child("agent-3"),
+        "agent 3 (SIGTERM)",
+        Duration::from_secs(20),
+    );
     assert!(status.success(), "agent 3 exited with {status}");
     let last = std::fs::read_to_string(&first_log).expect("agent 3's log");
     assert!(
         last.get(before..).is_some_and(|t| t.contains(
-            "another process put 2 times on robot 3's command key while this agent hosted it"
+            "another process put 3 times on robot 3's command key while this agent hosted it"
         )),
-        "agent 3 stopped without counting the two foreign puts: {}",
+        "agent 3 stopped without counting the three foreign puts: {}",
         lab.log_tail("agent-3.err", 10)
     );
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;

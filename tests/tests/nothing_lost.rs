@@ -34,20 +34,6 @@ async fn follow_truth(
     (session, now, sub)
 }
 
-fn wait_exit(child: &mut std::process::Child, limit: Duration) -> std::process::ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            return s;
-        }
-        assert!(
-            start.elapsed() < limit,
-            "process did not exit within {limit:?}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// A complete output directory: whole rows up to at least `reached` (minus one
 /// sample period), a report that parses and covers the run, and the plot.
 fn assert_complete(out: &Path, reached: f64) {
@@ -96,7 +82,7 @@ async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) -> String {
     });
     let reached = *now.lock().unwrap_or_else(|e| e.into_inner());
     signal(lab.sim.id(), sig);
-    let status = wait_exit(&mut lab.sim, Duration::from_secs(60));
+    let status = socioform_tests::wait_exit(&mut lab.sim, "sim-world", Duration::from_secs(60));
     assert!(
         status.success(),
         "sim-world exited with {status} on SIG{sig}"
@@ -182,7 +168,7 @@ fn stop_lab_mid_run(sig: &str, code: i32) {
     }
     let at = reached(&csv);
     signal(child.id(), sig);
-    let status = wait_exit(&mut child, Duration::from_secs(60));
+    let status = socioform_tests::wait_exit(&mut child, "lab", Duration::from_secs(60));
     assert_eq!(
         status.code(),
         Some(code),
