@@ -79,7 +79,9 @@ pub const MESH_NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 /// started 0.31–0.74 s after the first process opened its session instead of
 /// 1.24–1.26 s. (Where it is still logged, the session waited its 0.5 s out on
 /// another of Zenoh's start conditions that never completes: with a 2 s
-/// `scouting/delay` the same processes logged it exactly 2 s after opening.) A user's `--cfg`
+/// `scouting/delay` the same processes logged it exactly 2 s after opening; a
+/// race in Zenoh's bookkeeping of its connections, the peer's declarations in
+/// before the connecting task has the peer's id: README, The lab over Zenoh.) A user's `--cfg`
 /// comes after it and wins, but only as the whole object: Zenoh refuses
 /// `connect/retry/period_init_ms` alone.
 pub const MESH_FAST_RETRY: &str =
