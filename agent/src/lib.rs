@@ -554,7 +554,7 @@ struct ForeignPuts {
 
 /// A subscription to robot `id`'s command key that hears only other processes'
 /// puts, each of which it warns of (at most once every 5 s, with the count), and
-/// the count it keeps for the agent's last word ([`foreign_puts_at_stop`]).
+/// the count it keeps for the agent's last word ([`ForeignPutsAtStop`]).
 async fn foreign_commands(
     bus: &Bus,
     keys: &Keys,
@@ -590,20 +590,25 @@ async fn foreign_commands(
     Ok((sub, count))
 }
 
-/// The agent's last word on other processes' puts on its robots' command keys:
-/// those heard since the last warning (puts that stopped within 5 s of it were
+/// The agent's last word on other processes' puts on its robots' command keys,
+/// said when it is dropped, however `run` ends (a clean stop, an error, a panic):
+/// the puts heard since the last warning (puts that stopped within 5 s of it were
 /// not said yet) and all of them, for each robot that heard any.
-fn foreign_puts_at_stop(counts: &[(u32, Arc<Mutex<ForeignPuts>>)]) {
-    for (id, c) in counts {
-        let Ok(c) = c.lock() else { continue };
-        if c.total > 0 {
-            tracing::warn!(
-                robot = id,
-                puts_since_last_said = c.since_said,
-                puts_in_all = c.total,
-                "another process put {} times on robot {id}'s command key while this agent hosted it",
-                c.total
-            );
+struct ForeignPutsAtStop(Vec<(u32, Arc<Mutex<ForeignPuts>>)>);
+
+impl Drop for ForeignPutsAtStop {
+    fn drop(&mut self) {
+        for (id, c) in &self.0 {
+            let Ok(c) = c.lock() else { continue };
+            if c.total > 0 {
+                tracing::warn!(
+                    robot = id,
+                    puts_since_last_said = c.since_said,
+                    puts_in_all = c.total,
+                    "another process put on robot {id}'s command key while this agent hosted it: {} puts in all",
+                    c.total
+                );
+            }
         }
     }
 }
@@ -1190,11 +1195,11 @@ pub async fn run(
     // started with it at the same moment, or joined from a partition, or anything
     // else): the robot hears two controllers. Said, at most once every 5 s a
     // robot; this agent goes on, its own puts are not heard here.
-    let mut foreign = Vec::with_capacity(opts.ids.len());
+    let mut foreign = ForeignPutsAtStop(Vec::with_capacity(opts.ids.len()));
     for &id in &opts.ids {
         let (sub, count) = foreign_commands(&bus, &keys, id).await?;
         subs.push(sub);
-        foreign.push((id, count));
+        foreign.0.push((id, count));
     }
 
     let mut publishers = HashMap::new();
@@ -1488,7 +1493,7 @@ pub async fn run(
     drop(state_subs);
     drop(expected);
     drop(tokens);
-    foreign_puts_at_stop(&foreign);
+    drop(foreign);
     tracing::info!(dropped = ?bus.drops.snapshot(), "agent stopping");
     Ok(())
 }

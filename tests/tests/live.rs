@@ -295,7 +295,7 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
 
     // Only what the agent logs after this put counts.
     let first_log = lab.out.join("agent-3.err.log");
-    let before = std::fs::read_to_string(&first_log).map_or(0, |t| t.len());
+    let before = std::fs::metadata(&first_log).map_or(0, |m| m.len() as usize);
     session
         .put(format!("{ns}/robot/3/cmd"), "not a command")
         .await
@@ -320,7 +320,7 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
         .await
         .expect("put");
     tokio::time::sleep(Duration::from_millis(5100)).await;
-    let before_third = std::fs::read_to_string(&first_log).map_or(0, |t| t.len());
+    let before_third = std::fs::metadata(&first_log).map_or(0, |m| m.len() as usize);
     session.put(&cmd_key, "nor this").await.expect("put");
     lab.wait_while_running(
         "the warning of the third put",
@@ -346,9 +346,11 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
     assert!(status.success(), "agent 3 exited with {status}");
     let last = std::fs::read_to_string(&first_log).expect("agent 3's log");
     assert!(
-        last.get(before..).is_some_and(|t| t.contains(
-            "another process put 3 times on robot 3's command key while this agent hosted it"
-        )),
+        last.get(before..).is_some_and(|t| {
+            t.contains(
+            "another process put on robot 3's command key while this agent hosted it: 3 puts in all"
+        )
+        }),
         "agent 3 stopped without counting the three foreign puts: {}",
         lab.log_tail("agent-3.err", 10)
     );
