@@ -160,7 +160,12 @@ impl Peers {
         for i in 0..n {
             let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_mesh-peer"))
                 .args(["--index", &i.to_string(), "--ports", &list])
-                .env("RUST_LOG", "warn")
+                // `MESH_PEER_LOG` (e.g. `warn,zenoh_transport=debug`) to see the
+                // links come and go; each process says which Zenoh id it is.
+                .env(
+                    "RUST_LOG",
+                    std::env::var("MESH_PEER_LOG").unwrap_or_else(|_| "warn".into()),
+                )
                 .stdin(std::process::Stdio::piped())
                 .stdout(std::process::Stdio::piped())
                 .spawn()

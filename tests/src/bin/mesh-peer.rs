@@ -5,8 +5,9 @@
 //! says on stdout, a line each, what it hears: `ready <zid>` once the session is
 //! open, `heard <index> <wall clock, seconds since the epoch>` for each message, and
 //! `links <zid>,<zid>,…` whenever the set of peers it holds a link to changes.
-//! Its log (Zenoh's warnings among it) goes to stderr. It ends when its stdin
-//! closes.
+//! Its log (Zenoh's warnings among it, and a first line naming its index and
+//! Zenoh id, to read Zenoh's own debug lines by) goes to stderr. It ends when its
+//! stdin closes.
 
 use std::time::Duration;
 
@@ -53,6 +54,7 @@ async fn main() -> anyhow::Result<()> {
         .await
         .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
     println!("ready {}", session.zid());
+    eprintln!("mesh-peer {} is {}", cli.index, session.zid());
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     let mut links = None;
     loop {
