@@ -234,17 +234,11 @@ fn bench_latency_stopped_by_sigterm_leaves_no_agent_running() {
         .status()
         .expect("kill");
     assert!(killed.success());
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let status = loop {
-        if let Some(s) = bench.try_wait().expect("poll") {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "bench-latency did not stop on SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = socioform_tests::wait_exit(
+        &mut bench,
+        "bench-latency (SIGTERM)",
+        Duration::from_secs(20),
+    );
     assert!(
         !status.success(),
         "a stopped benchmark is not a success: {status}"

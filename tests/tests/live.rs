@@ -295,14 +295,19 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
 
     // Only what the agent logs after this put counts.
     let first_log = lab.out.join("agent-3.err.log");
-    let before = std::fs::metadata(&first_log).map_or(0, |m| m.len() as usize);
-    session
-        .put(format!("{ns}/robot/3/cmd"), "not a command")
-        .await
-        .expect("put");
-    lab.wait_while_running("the first agent's warning", Duration::from_secs(10), || {
+    let log_len = || std::fs::metadata(&first_log).map_or(0, |m| m.len() as usize);
+    // What agent 3 logged from byte `from` on ("" while it cannot be read).
+    let logged_since = |from: usize| {
         std::fs::read_to_string(&first_log)
-            .is_ok_and(|t| t.get(before..).is_some_and(|t| t.contains(warning)))
+            .ok()
+            .and_then(|t| t.get(from..).map(str::to_owned))
+            .unwrap_or_default()
+    };
+    let before = log_len();
+    let cmd_key = format!("{ns}/robot/3/cmd");
+    session.put(&cmd_key, "not a command").await.expect("put");
+    lab.wait_while_running("the first agent's warning", Duration::from_secs(10), || {
+        logged_since(before).contains(warning)
     });
     assert!(
         lab.child("agent-3").try_wait().expect("wait").is_none(),
@@ -314,26 +319,20 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
     // began before the test saw the first one; the puts of one session on one key
     // arrive in order, so the third one's warning comes after the second put was
     // heard.)
-    let cmd_key = format!("{ns}/robot/3/cmd");
     session
         .put(&cmd_key, "not a command either")
         .await
         .expect("put");
     tokio::time::sleep(Duration::from_millis(5100)).await;
-    let before_third = std::fs::metadata(&first_log).map_or(0, |m| m.len() as usize);
+    let before_third = log_len();
     session.put(&cmd_key, "nor this").await.expect("put");
     lab.wait_while_running(
         "the warning of the third put",
         Duration::from_secs(10),
-        || {
-            std::fs::read_to_string(&first_log)
-                .is_ok_and(|t| t.get(before_third..).is_some_and(|t| t.contains(warning)))
-        },
+        || logged_since(before_third).contains(warning),
     );
-    let said = std::fs::read_to_string(&first_log).expect("agent 3's log");
     assert!(
-        said.get(before_third..)
-            .is_some_and(|t| t.contains("puts_since_last_said=2")),
+        logged_since(before_third).contains("puts_since_last_said=2"),
         "the warning after 5 s does not count the put made within them: {}",
         lab.log_tail("agent-3.err", 5)
     );
@@ -344,13 +343,10 @@ async fn a_second_agent_for_a_hosted_robot_refuses_to_start() {
         Duration::from_secs(20),
     );
     assert!(status.success(), "agent 3 exited with {status}");
-    let last = std::fs::read_to_string(&first_log).expect("agent 3's log");
+    let last_word =
+        "another process put on robot 3's command key while this agent hosted it: 3 puts in all";
     assert!(
-        last.get(before..).is_some_and(|t| {
-            t.contains(
-            "another process put on robot 3's command key while this agent hosted it: 3 puts in all"
-        )
-        }),
+        logged_since(before).contains(last_word),
         "agent 3 stopped without counting the three foreign puts: {}",
         lab.log_tail("agent-3.err", 10)
     );
