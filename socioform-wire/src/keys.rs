@@ -106,6 +106,16 @@ impl Keys {
     pub fn alive_all(&self) -> String {
         format!("{}/alive/**", self.ns)
     }
+    /// The beat every session of the lab puts under its own Zenoh id, by which a
+    /// process linked to it knows the session still sends to it (socioform-net's
+    /// link watch). `@link` is a verbatim chunk: no wildcard matches it, so a
+    /// subscriber to `<ns>/**` (a recorder, a tool) never hears the beats.
+    pub fn link(&self, zid: &str) -> String {
+        format!("{}/@link/{zid}", self.ns)
+    }
+    pub fn link_all(&self) -> String {
+        format!("{}/@link/*", self.ns)
+    }
 
     /// The id in a key of the form `<ns>/<a>/<b>/<id>/...` at chunk `index` after
     /// the namespace (e.g. 2 for `robot/<id>/state`... counted from 0 after `<ns>/`).
@@ -138,6 +148,7 @@ mod tests {
         assert_eq!(k.sim_truth(2), "socioform/sim/robot/2/truth");
         assert_eq!(k.sim_camera(), "socioform/sim/camera");
         assert_eq!(k.alive("agent", "4"), "socioform/alive/agent/4");
+        assert_eq!(k.link("1a2b"), "socioform/@link/1a2b");
         assert_eq!(k.config_adjacency(), "socioform/config/adjacency");
         assert_eq!(k.pose_batch(), "socioform/vlm/poses");
         assert_eq!(k.cmd_batch(5), "socioform/agent/5/cmds");
