@@ -11,7 +11,10 @@
 //! | `sim-world` | `<ns>/sim/**`, and `<ns>/vlm/**` only when it is the localization (truth) |
 //! | `observer` | nothing (tools: read only) |
 //!
-//! Every identity may subscribe to and receive all of `<ns>/**`. Everything else is
+//! Every identity may subscribe to and receive all of `<ns>/**`, and the beats of
+//! `<ns>/@link/*` (a verbatim chunk, which `**` does not match), which only the
+//! router puts: no client may put a beat, so a client's link watch
+//! (`crate::link_watch`) judges its link to the router alone. Everything else is
 //! denied (`default_permission: deny`), so a session without credentials can do
 //! nothing. The router enforces it on ingress: a put of another identity never
 //! leaves the router, so sim-world hears robot i's commands only from agent i.
@@ -121,14 +124,14 @@ impl LabAcl {
                 "flows": ["ingress", "egress"],
                 "messages": ["declare_subscriber", "declare_liveliness_subscriber",
                              "liveliness_query", "query", "reply"],
-                "key_exprs": [format!("{ns}/**")],
+                "key_exprs": [format!("{ns}/**"), format!("{ns}/@link/*")],
             }),
             json!({
                 "id": "deliver",
                 "permission": "allow",
                 "flows": ["egress"],
                 "messages": ["put", "delete", "liveliness_token"],
-                "key_exprs": [format!("{ns}/**")],
+                "key_exprs": [format!("{ns}/**"), format!("{ns}/@link/*")],
             }),
         ];
         let mut subjects = vec![json!({ "id": "everyone", "usernames": users })];

@@ -103,7 +103,8 @@ impl ZenohArgs {
     }
 
     /// Opens the Zenoh session as a [`crate::Bus`] that knows how many links the
-    /// session is to make at its start ([`links_to_make`]).
+    /// session is to make at its start ([`links_to_make`]), its link watch
+    /// started ([`crate::link_watch`]).
     pub async fn open_bus(&self) -> anyhow::Result<crate::Bus> {
         let config = self.config()?;
         let links = links_to_make(&config);
@@ -133,6 +134,7 @@ impl ZenohArgs {
             .await
             .map_err(|_| anyhow!("the thread opening the Zenoh session ended"))?
             .map_err(|e| anyhow!("open Zenoh session: {e}"))?;
+        crate::link_watch::start(&session, &self.keys()?).await?;
         Ok(crate::Bus::new(session).making_links(links))
     }
 }

@@ -7,6 +7,8 @@
 //!   on `<ns>/sim/clock` once it has been heard;
 //! - [`bus`]: publishing and subscribing to typed messages through the wire codec,
 //!   counting what is dropped;
+//! - [`link_watch`]: every session's beat, and the cut of a link left
+//!   one-sided (a Zenoh close/reconnect race) so that it is made anew;
 //! - [`shutdown`]: SIGINT/SIGTERM as a future.
 
 pub mod acl;
@@ -14,6 +16,7 @@ pub mod args;
 pub mod bus;
 pub mod cli;
 pub mod clock;
+pub mod link_watch;
 pub mod shutdown;
 
 pub use args::{Mode, ZenohArgs};
