@@ -1,8 +1,9 @@
 //! Access control (deploy/acl, `socioform_net::acl`): in a client/router lab whose
 //! router enforces the rules, a session holding another identity cannot command
 //! robot 1 nor impersonate the localization module; the same attack on a lab
-//! without access control does move the robot; and the lab with access control
-//! still meets the paper acceptance.
+//! without access control does move the robot; the link watch's beats of the
+//! router reach a client while a client's never leave the router; and the lab
+//! with access control still meets the paper acceptance.
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -165,6 +166,22 @@ async fn another_identity_cannot_command_robot_1_nor_impersonate_the_localizatio
     let ns = lab.namespace.clone();
     let observer = open_observer(&lab).await;
     let (w, _subs) = watch(&observer, &ns).await;
+    // The Zenoh ids whose link-watch beats reach the observer.
+    let beats: Arc<Mutex<Vec<String>>> = Arc::default();
+    let _beat_sub = {
+        let beats = beats.clone();
+        observer
+            .declare_subscriber(format!("{ns}/@link/*"))
+            .callback(move |s| {
+                let zid = s.key_expr().as_str().rsplit('/').next().unwrap_or("");
+                let mut b = lock(&beats);
+                if !b.iter().any(|z| z == zid) {
+                    b.push(zid.to_string());
+                }
+            })
+            .await
+            .expect("subscribe to the beats")
+    };
     // sim-world alone: no agent commands any robot, so every robot stands unless
     // someone else's command gets through.
     lab.spawn_sim(&["--time-scale", "1", "--wait-for-lab", "1"]);
@@ -191,6 +208,24 @@ async fn another_identity_cannot_command_robot_1_nor_impersonate_the_localizatio
         println!("{name}: {sent} commands for robot 1 over t = {from:.1}..{to:.1} s; robot 1 moved {moved:.4} m");
         assert!(moved < 1e-6, "robot 1 moved {moved} m on {name}'s commands");
         let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
+    }
+    // sim-world, a client, has beaten all along; only the router's beats got
+    // through.
+    let router: Vec<String> = observer
+        .info()
+        .routers_zid()
+        .await
+        .map(|z| z.to_string())
+        .collect();
+    wait_until("the router's beat", Duration::from_secs(10), || {
+        lock(&beats).iter().any(|z| router.contains(z))
+    });
+    {
+        let b = lock(&beats);
+        assert!(
+            b.iter().all(|z| router.contains(z)),
+            "beats of a client got through the router: {b:?} (the router is {router:?})"
+        );
     }
     {
         let g = lock(&w);
