@@ -97,17 +97,35 @@ impl ZenohArgs {
         Ok(c)
     }
 
-    /// Opens the Zenoh session.
+    /// Opens the Zenoh session alone, without a link watch: for a tool's short
+    /// question (`socioform-probe`). A process of the lab opens a
+    /// [`crate::Bus`] ([`Self::open_bus`]).
     pub async fn open(&self) -> anyhow::Result<zenoh::Session> {
-        Ok(self.open_bus().await?.session)
+        Ok(self.open_session().await?.0)
     }
 
     /// Opens the Zenoh session as a [`crate::Bus`] that knows how many links the
     /// session is to make at its start ([`links_to_make`]), its link watch
-    /// started ([`crate::link_watch`]).
+    /// started ([`crate::link_watch`], with a grace of 2 s or twice the link
+    /// lease if that is longer); the watch ends with the bus and its clones.
     pub async fn open_bus(&self) -> anyhow::Result<crate::Bus> {
+        let (session, links, grace) = self.open_session().await?;
+        let watch = crate::link_watch::start(&session, &self.keys()?, grace).await?;
+        Ok(crate::Bus::new(session).making_links(links).watching(watch))
+    }
+
+    /// Opens the Zenoh session; with it, how many links it is to make at its
+    /// start and the grace of its link watch.
+    async fn open_session(&self) -> anyhow::Result<(zenoh::Session, usize, std::time::Duration)> {
         let config = self.config()?;
         let links = links_to_make(&config);
+        // Zenoh's own default lease when the configuration leaves it out.
+        let lease = config
+            .get_json("transport/link/tx/lease")
+            .ok()
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(10_000);
+        let grace = crate::link_watch::grace_for(std::time::Duration::from_millis(lease));
         // A client waits here for its router (the compose lab's `timeout_ms: -1`):
         // the line says what the process is waiting for.
         let connect = config.get_json("connect/endpoints").unwrap_or_default();
@@ -134,8 +152,7 @@ impl ZenohArgs {
             .await
             .map_err(|_| anyhow!("the thread opening the Zenoh session ended"))?
             .map_err(|e| anyhow!("open Zenoh session: {e}"))?;
-        crate::link_watch::start(&session, &self.keys()?).await?;
-        Ok(crate::Bus::new(session).making_links(links))
+        Ok((session, links, grace))
     }
 }
 

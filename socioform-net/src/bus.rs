@@ -53,6 +53,8 @@ pub struct Bus {
     /// How many links the session was configured to make at its start
     /// ([`crate::ZenohArgs::open_bus`]).
     links_to_make: usize,
+    /// The session's link watch, which ends when the last clone of the bus goes.
+    watch: Option<std::sync::Arc<crate::link_watch::Running>>,
 }
 
 impl Bus {
@@ -61,7 +63,15 @@ impl Bus {
             session,
             drops: Drops::default(),
             links_to_make: 0,
+            watch: None,
         }
+    }
+
+    /// The same bus, holding the session's link watch
+    /// ([`crate::link_watch::start`]) for as long as it or a clone of it lives.
+    pub fn watching(mut self, watch: crate::link_watch::Running) -> Bus {
+        self.watch = Some(std::sync::Arc::new(watch));
+        self
     }
 
     /// The same bus, its session configured to make `n` links at its start.

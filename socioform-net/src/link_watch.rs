@@ -27,15 +27,26 @@
 //! The beats are put express, at the highest priority a message may have and
 //! dropped rather than waited for under congestion, so that a link busy with a
 //! lab's traffic still carries them. `@link` is a verbatim chunk: a subscriber to
-//! `<ns>/**` (the recorder, a tool) does not hear them.
+//! `<ns>/**` (the recorder, a tool) does not hear them. They are put from a thread
+//! of the watch's own, so they go out whatever the process's async tasks are
+//! doing (a put that waits out congestion holds its task's thread).
 //!
 //! A session never heard of (a Zenoh tool, a process of another namespace) is
-//! never cut. In a lab with access control the router takes neither beat nor
-//! token from its clients (`crate::acl`), so only the clients watch, their link
-//! to the router.
+//! never cut. The watch judges the peers and routers a session is linked to,
+//! which Zenoh lists; it does not list a router's clients, so a router judges
+//! none of its clients' links, and a client judges its link to the router (in a
+//! lab with access control the router also takes neither beat nor token from a
+//! client, `crate::acl`).
+//!
+//! The grace is [`GRACE`], or twice the link lease if that is longer
+//! ([`grace_for`]): a peer that stalls (stopped, or starved) is left to its lease,
+//! which ends the link, before it could be cut as one-sided; and a watch that did
+//! not look for a while (its own process stalled) judges its links afresh.
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::anyhow;
@@ -58,13 +69,16 @@ const FORGET: Duration = Duration::from_secs(60);
 #[derive(Debug)]
 pub struct Watch {
     grace: Duration,
-    /// When each session's beat was last heard, by Zenoh id.
+    /// When each session was last heard from (its beat, or its token), by
+    /// Zenoh id.
     heard: HashMap<String, Instant>,
     /// The sessions linked at the last look, each since the first look that saw
     /// it linked without a break.
     linked: HashMap<String, Instant>,
     /// When each link was last cut.
     cut: HashMap<String, Instant>,
+    /// When the watch last looked.
+    looked: Option<Instant>,
 }
 
 impl Watch {
@@ -74,6 +88,7 @@ impl Watch {
             heard: HashMap::new(),
             linked: HashMap::new(),
             cut: HashMap::new(),
+            looked: None,
         }
     }
 
@@ -89,6 +104,16 @@ impl Watch {
 
     /// The sessions linked directly at `at`; those whose link is to be cut now.
     pub fn look(&mut self, linked: impl IntoIterator<Item = String>, at: Instant) -> Vec<String> {
+        // A watch that did not look for long (its process stalled, or stopped
+        // and resumed) has not heard for as long, whatever the links did: it
+        // judges every link afresh from now.
+        if self
+            .looked
+            .is_some_and(|l| at.saturating_duration_since(l) > self.grace / 2)
+        {
+            self.linked.clear();
+        }
+        self.looked = Some(at);
         let now: HashMap<String, Instant> = linked
             .into_iter()
             .map(|z| {
@@ -122,25 +147,85 @@ impl Watch {
     }
 }
 
-/// Declares this session's token and starts its beat and its watch, which run until the session is
-/// closed (they hold a handle to it: a session with a watch stays open until
-/// [`Session::close`] or the process's end).
-pub async fn start(session: &Session, keys: &Keys) -> anyhow::Result<()> {
+/// The grace for a session whose links have a lease of `lease`: [`GRACE`], or
+/// twice the lease if that is longer, so that a peer that stalls is left to its
+/// lease (which ends the link) rather than cut as one-sided.
+pub fn grace_for(lease: Duration) -> Duration {
+    GRACE.max(2 * lease)
+}
+
+/// The running watch of one session; dropping it ends the watch (and lets go of
+/// its handle to the session).
+#[derive(Debug)]
+pub struct Running {
+    stop: Arc<AtomicBool>,
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Declares this session's token and starts its beat and its watch, with the
+/// given grace, on a thread of their own: they depend on no async runtime of the
+/// process, so a process whose own tasks are blocked (a put waiting out
+/// congestion) still beats. They run until the session is closed or the
+/// [`Running`] returned is dropped.
+pub async fn start(session: &Session, keys: &Keys, grace: Duration) -> anyhow::Result<Running> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let (session, keys, stopped) = (session.clone(), keys.clone(), stop.clone());
+    std::thread::Builder::new()
+        .name("link-watch".into())
+        .spawn(move || {
+            let declared = declare(&session, &keys);
+            match declared {
+                Ok(held) => {
+                    let _ = ready_tx.send(Ok(()));
+                    run(&session, held, grace, &stopped);
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                }
+            }
+        })
+        .map_err(|e| anyhow!("start the link watch's thread: {e}"))?;
+    ready_rx
+        .await
+        .map_err(|_| anyhow!("the link watch's thread ended"))??;
+    Ok(Running { stop })
+}
+
+/// What the watch holds while it runs: the beat's publisher, the token, the two
+/// subscribers, and what they heard.
+struct Held {
+    me: String,
+    beat: zenoh::pubsub::Publisher<'static>,
+    _token: zenoh::liveliness::LivelinessToken,
+    _beats: zenoh::pubsub::Subscriber<()>,
+    _tokens: zenoh::pubsub::Subscriber<()>,
+    heard: std::sync::mpsc::Receiver<(String, Instant)>,
+}
+
+fn declare(session: &Session, keys: &Keys) -> anyhow::Result<Held> {
+    use zenoh::Wait;
     let me = session.zid().to_string();
+    let key = keys.link(&me);
     let beat = session
-        .declare_publisher(keys.link(&me))
+        .declare_publisher(key.clone())
         .express(true)
         .priority(zenoh::qos::Priority::RealTime)
         .congestion_control(zenoh::qos::CongestionControl::Drop)
-        .await
-        .map_err(|e| anyhow!("publisher {}: {e}", keys.link(&me)))?;
+        .wait()
+        .map_err(|e| anyhow!("publisher {key}: {e}"))?;
     let token = session
         .liveliness()
-        .declare_token(keys.link(&me))
-        .await
-        .map_err(|e| anyhow!("liveliness token {}: {e}", keys.link(&me)))?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
-    let heard = move |sample: zenoh::sample::Sample| {
+        .declare_token(key.clone())
+        .wait()
+        .map_err(|e| anyhow!("liveliness token {key}: {e}"))?;
+    let (tx, heard) = std::sync::mpsc::channel();
+    let on_heard = move |sample: zenoh::sample::Sample| {
         if sample.kind() == zenoh::sample::SampleKind::Put {
             if let Some(zid) = sample.key_expr().as_str().rsplit('/').next() {
                 let _ = tx.send((zid.to_string(), Instant::now()));
@@ -149,63 +234,84 @@ pub async fn start(session: &Session, keys: &Keys) -> anyhow::Result<()> {
     };
     let beats = session
         .declare_subscriber(keys.link_all())
-        .callback(heard.clone())
-        .await
+        .callback(on_heard.clone())
+        .wait()
         .map_err(|e| anyhow!("subscriber {}: {e}", keys.link_all()))?;
     let tokens = session
         .liveliness()
         .declare_subscriber(keys.link_all())
         .history(true)
-        .callback(heard)
-        .await
+        .callback(on_heard)
+        .wait()
         .map_err(|e| anyhow!("liveliness subscriber {}: {e}", keys.link_all()))?;
-    let session = session.clone();
-    tokio::spawn(async move {
-        let _held = (token, beats, tokens);
-        let mut watch = Watch::new(GRACE);
-        let mut tick = tokio::time::interval(BEAT);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-        let mut cuts: u64 = 0;
-        loop {
-            tick.tick().await;
-            if session.is_closed() {
-                break;
-            }
-            let _ = beat.put(Vec::<u8>::new()).await;
-            while let Ok((zid, at)) = rx.try_recv() {
-                if zid != me {
-                    watch.heard(&zid, at);
-                }
-            }
-            let info = session.info();
-            let linked: Vec<String> = info
-                .peers_zid()
-                .await
-                .chain(info.routers_zid().await)
-                .map(|z| z.to_string())
-                .collect();
-            for zid in watch.look(linked, Instant::now()) {
-                let ends: Vec<(SocketAddr, SocketAddr)> = info
-                    .links()
-                    .await
-                    .filter(|l| l.zid().to_string() == zid)
-                    .filter_map(|l| Some((tcp_addr(l.src())?, tcp_addr(l.dst())?)))
-                    .collect();
-                let shut = shut_down(&ends);
-                cuts += 1;
-                tracing::warn!(
-                    peer = %zid,
-                    sockets = shut,
-                    cuts,
-                    "the link to {zid} is one-sided: it stands, but {zid} has sent nothing on \
-                     it for {:.1} s (it no longer sends to this process); shutting the link's \
-                     sockets down so that it is made anew",
-                    GRACE.as_secs_f64()
-                );
+    Ok(Held {
+        me,
+        beat,
+        _token: token,
+        _beats: beats,
+        _tokens: tokens,
+        heard,
+    })
+}
+
+fn run(session: &Session, held: Held, grace: Duration, stop: &AtomicBool) {
+    use zenoh::Wait;
+    let mut watch = Watch::new(grace);
+    let mut cuts: u64 = 0;
+    let mut next = Instant::now();
+    loop {
+        next += BEAT;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else {
+            next = now;
+        }
+        if stop.load(Ordering::Relaxed) || session.is_closed() {
+            break;
+        }
+        let _ = held.beat.put(Vec::<u8>::new()).wait();
+        while let Ok((zid, at)) = held.heard.try_recv() {
+            if zid != held.me {
+                watch.heard(&zid, at);
             }
         }
-    });
-    Ok(())
+        let info = session.info();
+        let linked: Vec<String> = info
+            .peers_zid()
+            .wait()
+            .chain(info.routers_zid().wait())
+            .map(|z| z.to_string())
+            .collect();
+        for zid in watch.look(linked, Instant::now()) {
+            let ends: Vec<(SocketAddr, SocketAddr)> = info
+                .links()
+                .wait()
+                .filter(|l| l.zid().to_string() == zid)
+                .filter_map(|l| Some((tcp_addr(l.src())?, tcp_addr(l.dst())?)))
+                .collect();
+            let shut = shut_down(&ends);
+            if shut == 0 {
+                tracing::debug!(
+                    peer = %zid,
+                    "the link to {zid} has been silent for {:.1} s, but no socket of it was \
+                     found to shut down",
+                    grace.as_secs_f64()
+                );
+                continue;
+            }
+            cuts += 1;
+            tracing::warn!(
+                peer = %zid,
+                sockets = shut,
+                cuts,
+                "the link to {zid} is one-sided: it stands, but {zid} has sent nothing on it \
+                 for {:.1} s (it no longer sends to this process); shutting the link's \
+                 sockets down so that it is made anew",
+                grace.as_secs_f64()
+            );
+        }
+    }
 }
 
 /// The socket address of a TCP locator (`tcp/127.0.0.1:7447`).
@@ -280,29 +386,35 @@ mod tests {
         zids.iter().map(|z| z.to_string()).collect()
     }
 
+    /// Looks every 250 ms from `from` (ms after `t0`) up to, not including,
+    /// `to`, with `zids` linked, and asserts that nothing is cut.
+    fn quiet(w: &mut Watch, t0: Instant, zids: &[&str], from: u64, to: u64) {
+        let mut at = from;
+        while at < to {
+            assert!(
+                w.look(linked(zids), t0 + s(at)).is_empty(),
+                "cut at {at} ms"
+            );
+            at += 250;
+        }
+    }
+
     #[test]
     fn a_link_that_stands_while_the_peers_beat_stays_missing_is_cut_once_per_grace() {
         let t0 = Instant::now();
         let mut w = Watch::new(G);
         w.heard("a", t0);
-        assert!(w.look(linked(&["a"]), t0).is_empty());
         // The last beat heard, at 1 s.
+        quiet(&mut w, t0, &["a"], 0, 1000);
         w.heard("a", t0 + s(1000));
-        assert!(
-            w.look(linked(&["a"]), t0 + s(2900)).is_empty(),
-            "within grace"
-        );
+        quiet(&mut w, t0, &["a"], 1000, 3000);
         assert_eq!(w.look(linked(&["a"]), t0 + s(3000)), ["a"]);
-        assert!(
-            w.look(linked(&["a"]), t0 + s(3250)).is_empty(),
-            "cut just now"
-        );
-        assert!(w.look(linked(&["a"]), t0 + s(4900)).is_empty());
+        quiet(&mut w, t0, &["a"], 3250, 5000);
         assert_eq!(w.look(linked(&["a"]), t0 + s(5000)), ["a"], "still deaf");
         // It is heard again.
         for k in 0..16 {
-            w.heard("a", t0 + s(5100 + 250 * k));
-            assert!(w.look(linked(&["a"]), t0 + s(5100 + 250 * k)).is_empty());
+            w.heard("a", t0 + s(5250 + 250 * k));
+            assert!(w.look(linked(&["a"]), t0 + s(5250 + 250 * k)).is_empty());
         }
     }
 
@@ -312,18 +424,15 @@ mod tests {
         let mut w = Watch::new(G);
         w.heard("a", t0 + s(1000));
         w.heard("a", t0 + s(500));
-        assert!(w.look(linked(&["a"]), t0).is_empty());
-        assert!(w.look(linked(&["a"]), t0 + s(2900)).is_empty());
+        quiet(&mut w, t0, &["a"], 0, 3000);
         assert_eq!(w.look(linked(&["a"]), t0 + s(3000)), ["a"]);
     }
 
     #[test]
-    fn a_session_never_heard_beating_is_never_cut() {
+    fn a_session_never_heard_of_is_never_cut() {
         let t0 = Instant::now();
         let mut w = Watch::new(G);
-        for k in 0..100 {
-            assert!(w.look(linked(&["tool"]), t0 + s(250 * k)).is_empty());
-        }
+        quiet(&mut w, t0, &["tool"], 0, 25_000);
     }
 
     #[test]
@@ -331,13 +440,11 @@ mod tests {
         let t0 = Instant::now();
         let mut w = Watch::new(G);
         w.heard("a", t0);
-        assert!(w.look(linked(&["a"]), t0).is_empty());
         // The link is lost and stays down a while.
-        assert!(w.look(linked(&[]), t0 + s(250)).is_empty());
-        assert!(w.look(linked(&[]), t0 + s(5000)).is_empty(), "not linked");
+        quiet(&mut w, t0, &["a"], 0, 250);
+        quiet(&mut w, t0, &[], 250, 5250);
         // Linked again at 5.25 s: its first beat may take until 7.25 s.
-        assert!(w.look(linked(&["a"]), t0 + s(5250)).is_empty());
-        assert!(w.look(linked(&["a"]), t0 + s(7000)).is_empty());
+        quiet(&mut w, t0, &["a"], 5250, 7250);
         assert_eq!(w.look(linked(&["a"]), t0 + s(7250)), ["a"]);
     }
 
@@ -347,10 +454,31 @@ mod tests {
         let mut w = Watch::new(G);
         w.heard("gone", t0);
         w.heard("b", t0);
-        assert!(w.look(linked(&["gone", "b"]), t0).is_empty());
         // b stays linked and silent; "gone" left (its link went with its beat).
+        quiet(&mut w, t0, &["gone", "b"], 0, 250);
+        quiet(&mut w, t0, &["b"], 250, 2000);
         assert_eq!(w.look(linked(&["b"]), t0 + s(2000)), ["b"]);
-        assert!(w.look(linked(&[]), t0 + FORGET + s(200)).is_empty());
+        let forget = FORGET.as_millis() as u64;
+        w.look(linked(&[]), t0 + s(2250));
+        quiet(&mut w, t0, &[], 2500, forget + 250);
         assert!(w.heard.is_empty() && w.cut.is_empty(), "{w:?}");
+    }
+
+    #[test]
+    fn a_watch_that_stalled_judges_its_links_afresh() {
+        let t0 = Instant::now();
+        let mut w = Watch::new(G);
+        w.heard("a", t0);
+        quiet(&mut w, t0, &["a"], 0, 250);
+        // The process is stopped for 5 s; the link looks silent on resume, and
+        // is judged from then: cut a grace later if it stays so.
+        quiet(&mut w, t0, &["a"], 5250, 7250);
+        assert_eq!(w.look(linked(&["a"]), t0 + s(7250)), ["a"]);
+    }
+
+    #[test]
+    fn the_grace_outlasts_a_long_lease() {
+        assert_eq!(grace_for(Duration::from_secs(1)), GRACE);
+        assert_eq!(grace_for(Duration::from_secs(10)), Duration::from_secs(20));
     }
 }

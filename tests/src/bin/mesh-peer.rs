@@ -44,7 +44,10 @@ async fn main() -> anyhow::Result<()> {
     anyhow::ensure!(cli.index < cli.ports.len(), "--index past --ports");
     let mut argv = vec!["mesh-peer".to_string(), "--no-multicast-scouting".into()];
     argv.extend(mesh_endpoints(&cli.ports, cli.index));
-    let session = Zenoh::try_parse_from(argv)?.zenoh.open().await?;
+    // A bus, as a lab process opens it: with its link watch, which lives as long
+    // as the bus.
+    let bus = Zenoh::try_parse_from(argv)?.zenoh.open_bus().await?;
+    let session = bus.session.clone();
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     let _sub = session
         .declare_subscriber(format!("meshtest/{}", cli.index))
