@@ -13,8 +13,9 @@
 //!
 //! Every identity may subscribe to and receive all of `<ns>/**`, and the beats of
 //! `<ns>/@link/*` (a verbatim chunk, which `**` does not match), which only the
-//! router puts: no client may put a beat, so a client's link watch
-//! (`crate::link_watch`) judges its link to the router alone. Everything else is
+//! router puts: no client may put a beat nor declare the watch's token, so no
+//! client can make another cut its link (`crate::link_watch`; a client judges its
+//! link to the router only). Everything else is
 //! denied (`default_permission: deny`), so a session without credentials can do
 //! nothing. The router enforces it on ingress: a put of another identity never
 //! leaves the router, so sim-world hears robot i's commands only from agent i.

@@ -227,6 +227,27 @@ async fn another_identity_cannot_command_robot_1_nor_impersonate_the_localizatio
             "beats of a client got through the router: {b:?} (the router is {router:?})"
         );
     }
+    // The same of the watch's tokens: sim-world declared one too.
+    let replies = observer
+        .liveliness()
+        .get(format!("{ns}/@link/*"))
+        .timeout(Duration::from_secs(5))
+        .await
+        .expect("ask for the link tokens");
+    let mut tokens = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            tokens.push(sample.key_expr().as_str().to_string());
+        }
+    }
+    assert!(
+        !tokens.is_empty()
+            && tokens
+                .iter()
+                .all(|k| router.iter().any(|z| k.ends_with(&format!("/{z}")))),
+        "the link tokens a client sees should be the router's alone: {tokens:?} (the router \
+         is {router:?})"
+    );
     {
         let g = lock(&w);
         assert!(g.real_poses > 0, "the observer heard no real pose");
