@@ -366,7 +366,8 @@ fn shut_down(ends: &[(SocketAddr, SocketAddr)]) -> usize {
     shut
 }
 
-/// Elsewhere the watch only says what it sees.
+/// Elsewhere no socket is shut down: the watch only says, at debug level, that
+/// it found none.
 #[cfg(not(target_os = "linux"))]
 fn shut_down(_ends: &[(SocketAddr, SocketAddr)]) -> usize {
     0

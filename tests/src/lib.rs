@@ -7,6 +7,7 @@ pub mod acl;
 pub mod bad_input;
 pub mod fault_lab;
 pub mod fault_proxy;
+pub mod mesh_peer;
 pub mod signals;
 
 pub use signals::{signal, wait_exit};
@@ -16,6 +17,12 @@ use sim_world::run::simulate;
 use sim_world::world::World;
 use socioform_core::scenario::Scenario;
 use socioform_core::Pose;
+
+/// Locks `m`, taking what a panicked holder left (a test's panic is reported
+/// by the test itself; the data it guards stays readable for the report).
+pub fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// The workspace root.
 pub fn workspace() -> PathBuf {

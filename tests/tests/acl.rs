@@ -9,7 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use socioform_tests::acl::AclLab;
-use socioform_tests::{assert_paper_acceptance, LiveLab};
+use socioform_tests::{assert_paper_acceptance, lock, LiveLab};
 use socioform_wire::{decode, encode, Clock, RobotPose, StepCmd, Truth, SCHEMA};
 
 /// The quality that marks the test's fake poses.
@@ -23,10 +23,6 @@ struct Watch {
     r1: Vec<(f64, f64, f64)>,
     real_poses: u64,
     fake_poses: Vec<String>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Subscribes `session` to the clock, robot 1's truth and every pose.

@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use socioform_tests::bad_input::{fingerprint, flood, keys, Flooded};
-use socioform_tests::{assert_paper_acceptance, scenario, LiveLab};
+use socioform_tests::{assert_paper_acceptance, lock, scenario, LiveLab};
 use socioform_wire::{decode, RobotState, StepCmd, Truth};
 
 #[derive(Default)]
@@ -20,10 +20,6 @@ struct Seen {
     bad_truths: Vec<String>,
     agent_dropped: BTreeMap<u32, u64>,
     undecodable_from_lab: Vec<String>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Garbage on every key never crashes a process, never reaches a robot (every

@@ -9,6 +9,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use socioform_net::link_watch::GRACE;
+use socioform_tests::lock;
+use socioform_tests::mesh_peer::Line;
 use zenoh::sample::SampleKind;
 
 /// What the test hears: the transport events of its own session, and the lines
@@ -35,7 +37,7 @@ fn wait_until(
     let deadline = Instant::now() + limit;
     loop {
         {
-            let h = heard.lock().unwrap_or_else(|e| e.into_inner());
+            let h = lock(heard);
             if done(&h) {
                 return;
             }
@@ -79,11 +81,11 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
             .transport_events_listener()
             .history(true)
             .callback(move |e| {
-                heard
-                    .lock()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .transports
-                    .push((e.kind(), e.transport().zid().to_string(), Instant::now()));
+                lock(&heard).transports.push((
+                    e.kind(),
+                    e.transport().zid().to_string(),
+                    Instant::now(),
+                ));
             })
             .await
             .expect("transport events listener")
@@ -105,21 +107,18 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
         let h = heard.clone();
         std::thread::spawn(move || {
             for line in std::io::BufReader::new(out).lines().map_while(Result::ok) {
-                let mut h = h.lock().unwrap_or_else(|e| e.into_inner());
-                if let Some(zid) = line.strip_prefix("ready ") {
-                    h.zid = Some(zid.to_string());
-                } else if let Some(sent) = line
-                    .strip_prefix("heard 0 ")
-                    .and_then(|t| t.parse::<f64>().ok())
-                {
-                    h.heard.push(sent);
+                let mut h = lock(&h);
+                match Line::parse(&line) {
+                    Some(Line::Ready(zid)) => h.zid = Some(zid),
+                    Some(Line::Heard { from: 0, sent }) => h.heard.push(sent),
+                    _ => {}
                 }
             }
         });
         let h = heard.clone();
         std::thread::spawn(move || {
             for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
-                h.lock().unwrap_or_else(|e| e.into_inner()).log.push(line);
+                lock(&h).log.push(line);
             }
         });
     }
@@ -153,7 +152,7 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
             let until = Instant::now() + 3 * GRACE;
             while Instant::now() < until {
                 {
-                    let h = heard.lock().unwrap_or_else(|e| e.into_inner());
+                    let h = lock(&heard);
                     assert_eq!(
                         linked(&h, SampleKind::Delete),
                         closes,
@@ -189,7 +188,7 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
         |h| linked(h, SampleKind::Delete) >= 1 && linked(h, SampleKind::Put) >= 2,
     );
     {
-        let h = heard.lock().unwrap_or_else(|e| e.into_inner());
+        let h = lock(&heard);
         let cut = nth_close(&h, 1).expect("a close");
         assert!(
             cut.saturating_duration_since(declared) >= GRACE,
@@ -210,7 +209,7 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
             loop {
                 tokio::time::sleep(socioform_net::link_watch::BEAT).await;
                 session.put(&key, Vec::<u8>::new()).await.expect("beat");
-                *last_beat.lock().unwrap_or_else(|e| e.into_inner()) = Instant::now();
+                *lock(&last_beat) = Instant::now();
             }
         })
     };
@@ -231,22 +230,16 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
         "mesh-peer hears a message put after the first beat",
         |h| h.heard.iter().any(|&t| t > beating),
     );
-    let closes = linked(
-        &heard.lock().unwrap_or_else(|e| e.into_inner()),
-        SampleKind::Delete,
-    );
+    let closes = linked(&lock(&heard), SampleKind::Delete);
     no_cut_for("a beating session", closes).await;
 
     // 4. It stops beating, the link standing and still carrying its messages
     // and its token: cut once the grace has passed since the last beat, and the
     // link is made again.
-    let opens = linked(
-        &heard.lock().unwrap_or_else(|e| e.into_inner()),
-        SampleKind::Put,
-    );
+    let opens = linked(&lock(&heard), SampleKind::Put);
     beater.abort();
     let _ = beater.await;
-    let stopped = *last_beat.lock().unwrap_or_else(|e| e.into_inner());
+    let stopped = *lock(&last_beat);
     wait_until(
         &heard,
         &mut child,
@@ -256,7 +249,7 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
     );
     putter.abort();
     {
-        let h = heard.lock().unwrap_or_else(|e| e.into_inner());
+        let h = lock(&heard);
         let cut = nth_close(&h, closes + 1).expect("a close");
         assert!(
             cut.saturating_duration_since(stopped) >= GRACE,

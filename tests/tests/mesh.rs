@@ -7,6 +7,8 @@ use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use socioform_tests::mesh_peer::Line;
+
 fn ports(n: usize) -> Vec<u16> {
     (0..n).map(|_| socioform_tests::free_port()).collect()
 }
@@ -111,24 +113,15 @@ fn read_said(i: usize, out: std::process::ChildStdout, said: &Mutex<Said>) {
     use std::io::BufRead;
     for line in std::io::BufReader::new(out).lines() {
         let Ok(line) = line else { break };
-        let mut s = said.lock().unwrap_or_else(|e| e.into_inner());
-        let heard = line
-            .strip_prefix("heard ")
-            .and_then(|h| h.split_once(' '))
-            .and_then(|(f, t)| Some((f.parse::<usize>().ok()?, t.parse::<f64>().ok()?)));
-        if let Some(zid) = line.strip_prefix("ready ") {
-            s.zids[i] = Some(zid.to_string());
-        } else if let Some((from, sent)) = heard {
-            let last = s.heard.get(&(from, i)).map(|&(_, last)| last);
-            s.heard.insert((from, i), (last, sent));
-        } else if let Some(zids) = line.strip_prefix("links ") {
-            s.links[i] = zids
-                .split(',')
-                .filter(|z| !z.is_empty())
-                .map(String::from)
-                .collect();
-        } else {
-            s.unreadable += 1;
+        let mut s = socioform_tests::lock(said);
+        match Line::parse(&line) {
+            Some(Line::Ready(zid)) => s.zids[i] = Some(zid),
+            Some(Line::Heard { from, sent }) => {
+                let last = s.heard.get(&(from, i)).map(|&(_, last)| last);
+                s.heard.insert((from, i), (last, sent));
+            }
+            Some(Line::Links(zids)) => s.links[i] = zids,
+            None => s.unreadable += 1,
         }
     }
 }
@@ -216,7 +209,7 @@ impl Peers {
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Said> {
-        self.said.lock().unwrap_or_else(|e| e.into_inner())
+        socioform_tests::lock(&self.said)
     }
 
     /// Fails the test at once if a process has ended.
