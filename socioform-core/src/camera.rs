@@ -128,7 +128,10 @@ impl Camera {
     }
 
     /// The same camera with another image size, the intrinsics scaled to keep the
-    /// same field of view.
+    /// same field of view. Call it on the camera the intrinsics were found for:
+    /// scaling there and back is not the identity when the aspect changes (the
+    /// focal length follows the smaller of the two scales), so a camera scaled
+    /// from a scaled one drifts.
     pub fn resized(&self, width: u32, height: u32) -> Camera {
         let sx = f64::from(width) / f64::from(self.width);
         let sy = f64::from(height) / f64::from(self.height);

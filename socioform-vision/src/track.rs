@@ -26,6 +26,11 @@ pub struct TrackParams {
     /// A measurement farther than this from the prediction (m) starts a new track.
     /// Default 0.5.
     pub max_jump: f64,
+    /// A measurement older than the track's by up to this (s) is ignored (a frame
+    /// that came late); older still, time went back (a simulation started again,
+    /// or the track was stamped ahead of its clock) and the track starts again.
+    /// Default 0.1.
+    pub max_back: f64,
     /// Time constant (s) of the published velocity's smoothing. Default
     /// `PERCEPTION_TAU` (0.5).
     pub velocity_tau: f64,
@@ -38,6 +43,7 @@ impl Default for TrackParams {
             measure_sigma: 0.003,
             max_gap: 1.0,
             max_jump: 0.5,
+            max_back: 0.1,
             velocity_tau: socioform_core::social_force::PERCEPTION_TAU,
         }
     }
@@ -125,8 +131,10 @@ impl Track {
     }
 
     /// Takes a measurement at time `t` and returns the estimate. A measurement
-    /// older than the track's is ignored (the estimate stays); after a long gap or
-    /// a jump the track starts again.
+    /// older than the track's by at most `max_back` is ignored (the estimate
+    /// stays); after a long gap, a jump, or time going back further, the track
+    /// starts again from the measurement, so that a track once stamped far ahead
+    /// never holds its estimate against every later frame.
     pub fn update(
         &mut self,
         t: f64,
@@ -162,7 +170,7 @@ impl Track {
                 self.perceived += (walked - self.perceived) * k;
                 self.measured = position;
             }
-        } else if dt == 0.0 && self.updates == 1 {
+        } else if (dt == 0.0 && self.updates == 1) || dt < -p.max_back {
             *self = Track::new(t, position, heading, p);
         }
         let young = (f64::from(self.updates) / 3.0).min(1.0);
@@ -229,8 +237,32 @@ mod tests {
         assert!(e.quality < 1.0);
         let e = tr.update(5.0, Vec2::new(3.0, 1.0), 0.0, 1.0, &p);
         assert_eq!(e.position, Vec2::new(3.0, 1.0));
-        // An old measurement changes nothing.
-        let e2 = tr.update(4.0, Vec2::new(0.0, 0.0), 0.0, 1.0, &p);
+        // A measurement a little older (a frame that came late) changes nothing.
+        let e2 = tr.update(4.95, Vec2::new(0.0, 0.0), 0.0, 1.0, &p);
         assert_eq!(e2.position, e.position);
+    }
+
+    #[test]
+    fn time_going_back_starts_a_new_track() {
+        let p = TrackParams::default();
+        for ahead in [1000.0, 1e300] {
+            // Followed from t = 0, then one measurement stamped far ahead.
+            let mut tr = Track::new(0.0, Vec2::zeros(), 0.0, &p);
+            tr.update(0.1, Vec2::new(0.01, 0.0), 0.0, 1.0, &p);
+            tr.update(ahead, Vec2::new(0.02, 0.0), 0.0, 1.0, &p);
+            // The clock's next frames: their own positions, not the one held.
+            let e = tr.update(0.2, Vec2::new(0.5, 0.3), 0.4, 1.0, &p);
+            assert_eq!(e.position, Vec2::new(0.5, 0.3), "after {ahead}");
+            assert_eq!(e.heading, 0.4);
+            assert_eq!(tr.last_seen(), 0.2);
+            let e = tr.update(0.3, Vec2::new(0.516, 0.3), 0.4, 1.0, &p);
+            assert!((e.position - Vec2::new(0.516, 0.3)).norm() < 0.01, "{e:?}");
+            assert!(e.velocity.x > 0.0, "{e:?}");
+        }
+        // A simulation started again: its clock back at 0 from 500 s.
+        let mut tr = Track::new(500.0, Vec2::new(2.0, 1.0), 0.0, &p);
+        let e = tr.update(0.0, Vec2::new(-1.0, 0.5), 1.0, 1.0, &p);
+        assert_eq!(e.position, Vec2::new(-1.0, 0.5));
+        assert_eq!(e.velocity, Vec2::zeros());
     }
 }

@@ -22,7 +22,8 @@ use crate::SCHEMA;
 pub const MAGIC: &[u8; 4] = b"SFCF";
 /// The longest header accepted (bytes).
 pub const MAX_HEADER_BYTES: usize = 1024;
-/// The largest image side accepted (pixels).
+/// The largest image side accepted (pixels); a receiver bounds a frame's size
+/// further by what it expects (vlm-server by its camera model's, `Gate`).
 pub const MAX_SIDE: u32 = 8192;
 /// The Zenoh encoding of a frame.
 pub const FRAME_ENCODING: &str = "application/x-socioform-frame";
@@ -137,6 +138,17 @@ pub fn encode_frame(f: &Frame) -> Vec<u8> {
 /// Decodes and checks a frame: magic, header length, header shape, schema, finite
 /// stamp, sizes, encoding, and an image of exactly `step × height` bytes.
 pub fn decode_frame(bytes: &[u8]) -> Result<Frame, FrameError> {
+    let (header, image) = decode_frame_header(bytes)?;
+    Ok(Frame {
+        header,
+        data: bytes[image..].to_vec(),
+    })
+}
+
+/// Decodes and checks a frame as [`decode_frame`] does, but copies nothing of its
+/// image: the header and where the image starts in `bytes`. A receiver refuses a
+/// frame by its header (its stamp, its size) before it copies the image.
+pub fn decode_frame_header(bytes: &[u8]) -> Result<(FrameHeader, usize), FrameError> {
     if bytes.len() < 8 {
         return Err(FrameError::TooShort {
             len: bytes.len(),
@@ -198,10 +210,7 @@ pub fn decode_frame(bytes: &[u8]) -> Result<Frame, FrameError> {
             found: data.len(),
         });
     }
-    Ok(Frame {
-        header,
-        data: data.to_vec(),
-    })
+    Ok((header, 8 + n))
 }
 
 #[cfg(test)]
@@ -218,6 +227,10 @@ mod tests {
         let back = decode_frame(&encode_frame(&f)).expect("decodes");
         assert_eq!(back, f);
         assert_eq!(back.pixel(1, 2), 9);
+        let bytes = encode_frame(&f);
+        let (header, image) = decode_frame_header(&bytes).expect("decodes");
+        assert_eq!(header, f.header);
+        assert_eq!(&bytes[image..], &f.data[..]);
     }
 
     #[test]

@@ -1,6 +1,10 @@
 //! The networked process: a source fills the latest-frame slot, one task takes the
 //! newest frame, runs the [`Pipeline`], publishes the poses, writes debug frames,
-//! logs a status line every `status_every` and a summary when it stops.
+//! logs a status line every `status_every` and a summary when it stops. A frame
+//! the [`Gate`](crate::Gate) refuses (stamped ahead of the followed clock, or far
+//! larger than the camera model's image) is dropped and counted under
+//! `bad_input` (`frame/future-stamp`, `frame/too-large`) before its image is
+//! copied, and never takes the place of the frame waiting in the slot.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -9,7 +13,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use socioform_net::{Bus, FollowedClock};
-use socioform_wire::camera::{decode_frame, Frame};
+use socioform_wire::camera::{decode_frame_header, Frame, FrameHeader};
 use socioform_wire::{Clock, Keys, PoseBatch};
 use tokio::sync::watch;
 
@@ -33,8 +37,46 @@ pub struct Options {
 pub struct Summary {
     /// frames, poses, `dropped/<cause>` of detections, `superseded` frames.
     pub counts: BTreeMap<String, u64>,
-    /// Messages and frames that did not decode, by kind and cause.
+    /// Messages and frames that did not decode or were refused, by kind and cause.
     pub bad_input: BTreeMap<String, u64>,
+}
+
+/// The frames a source numbered that the server never took (replaced in the slot
+/// while the pipeline was busy): the gaps in `seq`, in serial-number arithmetic
+/// (a `seq` up to 2⁶³ ahead of the last is ahead, and wraps after `u64::MAX`; one
+/// behind is a source that started again and skipped nothing).
+#[derive(Debug, Default)]
+struct Superseded {
+    last: Option<u64>,
+    count: u64,
+}
+
+impl Superseded {
+    fn saw(&mut self, seq: u64) {
+        if let Some(prev) = self.last {
+            let ahead = seq.wrapping_sub(prev);
+            if ahead < 1 << 63 {
+                self.count = self.count.saturating_add(ahead.saturating_sub(1));
+            }
+        }
+        self.last = Some(seq);
+    }
+}
+
+/// Drops and counts a frame that `gate` refuses, judged against `clock`.
+fn refused(
+    gate: &crate::Gate,
+    h: &FrameHeader,
+    clock: &FollowedClock,
+    drops: &socioform_net::Drops,
+) -> bool {
+    match gate.check(h, clock.now()) {
+        Ok(()) => false,
+        Err(r) => {
+            drops.drop_one("frame", r.cause, &r.detail);
+            true
+        }
+    }
 }
 
 /// Runs until the source ends or `shutdown` resolves.
@@ -57,11 +99,12 @@ pub async fn run(
         .await?
     };
     let stop = Arc::new(AtomicBool::new(false));
+    let gate = pipeline.gate;
     let mut _frames_sub = None;
     let mut reader = None;
     match &opts.source {
         Source::Zenoh => {
-            let drops = bus.drops.clone();
+            let (drops, clock) = (bus.drops.clone(), clock.clone());
             let slot = slot.clone();
             let key = keys.sim_camera();
             _frames_sub = Some(
@@ -71,9 +114,13 @@ pub async fn run(
                         if sample.kind() != zenoh::sample::SampleKind::Put {
                             return;
                         }
-                        match decode_frame(&sample.payload().to_bytes()) {
-                            Ok(f) => {
-                                slot.send_replace(Some(Arc::new(f)));
+                        let bytes = sample.payload().to_bytes();
+                        match decode_frame_header(&bytes) {
+                            Ok((header, image)) => {
+                                if !refused(&gate, &header, &clock, &drops) {
+                                    let data = bytes[image..].to_vec();
+                                    slot.send_replace(Some(Arc::new(Frame { header, data })));
+                                }
                             }
                             Err(e) => drops.drop_one("frame", e.cause(), &e.to_string()),
                         }
@@ -84,18 +131,19 @@ pub async fn run(
             tracing::info!("waiting for frames on {key}");
         }
         other => {
-            let (other, slot, stop, clock, fps) = (
+            let (other, slot, stop, clock, fps, camera_fps) = (
                 other.clone(),
                 slot.clone(),
                 stop.clone(),
                 clock.clone(),
                 opts.fps,
+                pipeline.spec.fps,
             );
             reader = Some(std::thread::spawn(move || {
                 let now = move || clock.now();
                 let r = match &other {
                     Source::Images(dir) => source::images(dir, fps, slot, now, stop),
-                    _ => source::capture(&other, slot, now, stop),
+                    _ => source::capture(&other, camera_fps, slot, now, stop),
                 };
                 if let Err(e) = &r {
                     tracing::error!("source: {e:#}");
@@ -116,14 +164,13 @@ pub async fn run(
     let mut status = tokio::time::interval(opts.status_every);
     status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     status.tick().await;
-    let mut last_seq: Option<u64> = None;
-    let mut superseded = 0u64;
+    let mut superseded = Superseded::default();
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             _ = status.tick() => {
-                tracing::info!(counts = ?pipeline.counts, superseded, bad_input = ?bus.drops.snapshot(), "status");
+                tracing::info!(counts = ?pipeline.counts, superseded = superseded.count, bad_input = ?bus.drops.snapshot(), "status");
                 continue;
             }
             changed = latest.changed() => {
@@ -137,12 +184,11 @@ pub async fn run(
             continue;
         };
         let h = &frame.header;
-        if let Some(prev) = last_seq {
-            if h.seq > prev + 1 {
-                superseded += h.seq - prev - 1;
-            }
+        superseded.saw(h.seq);
+        // The network's frames were judged as they came; a capture's are judged here.
+        if refused(&gate, h, &clock, &bus.drops) {
+            continue;
         }
-        last_seq = Some(h.seq);
         let pixels = if h.step == h.width {
             std::borrow::Cow::Borrowed(&frame.data[..])
         } else {
@@ -201,11 +247,39 @@ pub async fn run(
         let _ = tokio::task::spawn_blocking(move || r.join()).await;
     }
     let mut counts = pipeline.counts.clone();
-    counts.insert("superseded".into(), superseded);
+    counts.insert("superseded".into(), superseded.count);
     let summary = Summary {
         counts,
         bad_input: bus.drops.snapshot(),
     };
     tracing::info!(counts = ?summary.counts, bad_input = ?summary.bad_input, "vlm-server stopping");
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn count(seqs: &[u64]) -> u64 {
+        let mut s = Superseded::default();
+        for &q in seqs {
+            s.saw(q);
+        }
+        s.count
+    }
+
+    #[test]
+    fn superseded_frames_are_the_gaps_in_seq_whatever_its_values() {
+        assert_eq!(count(&[0, 1, 2, 5, 6]), 2);
+        // A source that starts again skips nothing.
+        assert_eq!(count(&[7, 8, 0, 1]), 0);
+        // Wrapping after the largest seq.
+        assert_eq!(count(&[u64::MAX - 1, u64::MAX, 0, 2]), 1);
+        assert_eq!(count(&[u64::MAX, 1]), 1);
+        // Absurd jumps saturate the count.
+        assert_eq!(
+            count(&[0, (1 << 63) - 1, u64::MAX - 1, (1 << 63) - 3]),
+            u64::MAX
+        );
+    }
 }

@@ -6,7 +6,8 @@
 //! - `zenoh`: the sim camera on `<ns>/sim/camera` (stamped by sim-world's clock);
 //!   frames that do not decode are dropped and counted by cause.
 //! - `v4l2:/dev/videoN`: a webcam through OpenCV's VideoCapture (V4L2 back end).
-//! - `file:PATH`: a video file, read at its own frame rate.
+//! - `file:PATH`: a video file, read at its own frame rate, or at the camera
+//!   model's when the file's is unknown or outside [`FILE_FPS`].
 //! - `images:DIR`: the images of a directory in name order, at `--fps`.
 //!
 //! Camera, video and image frames are stamped with the followed clock when they are
@@ -80,10 +81,35 @@ pub fn to_mono8(img: &Mat) -> anyhow::Result<(u32, u32, Vec<u8>)> {
     Ok((grey.cols() as u32, grey.rows() as u32, data))
 }
 
+/// The frame rates (Hz) a video file's own is taken from: above the first, at
+/// most the second. Outside, the file's rate is not believed.
+pub const FILE_FPS: (f64, f64) = (0.1, 1000.0);
+
+/// The interval between a video file's frames: one over its own rate `reported`
+/// when that lies in [`FILE_FPS`], else over `fallback` (the camera model's rate;
+/// 10 Hz if that is not in the range either), with a warning.
+pub fn file_pace(reported: f64, fallback: f64) -> Duration {
+    let sane = |f: f64| f > FILE_FPS.0 && f <= FILE_FPS.1;
+    let fps = if sane(reported) {
+        reported
+    } else {
+        let fps = if sane(fallback) { fallback } else { 10.0 };
+        tracing::warn!(
+            "the video's frame rate ({reported} Hz) is unknown or out of ({}, {}] Hz: read at {fps} Hz",
+            FILE_FPS.0,
+            FILE_FPS.1
+        );
+        fps
+    };
+    Duration::from_secs_f64(1.0 / fps)
+}
+
 /// Reads a camera or a video file on this thread until it ends or `stop` is set;
-/// `now` stamps each frame.
+/// `now` stamps each frame. A video file whose frame rate is not known is read at
+/// `camera_fps` (the camera model's).
 pub fn capture(
     source: &Source,
+    camera_fps: f64,
     slot: Slot,
     now: impl Fn() -> f64,
     stop: Arc<std::sync::atomic::AtomicBool>,
@@ -100,12 +126,7 @@ pub fn capture(
                 videoio::VideoCapture::from_file(path.display().to_string(), videoio::CAP_ANY)
                     .with_context(|| format!("open {}", path.display()))?;
             let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
-            let fps = if fps.is_finite() && fps > 0.0 {
-                fps
-            } else {
-                10.0
-            };
-            (cap, Some(Duration::from_secs_f64(1.0 / fps)))
+            (cap, Some(file_pace(fps, camera_fps)))
         }
         _ => bail!("not a capture source"),
     };
@@ -211,5 +232,26 @@ mod tests {
         for bad in ["", "usb", "file:", "rtsp:x"] {
             assert!(bad.parse::<Source>().is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn a_video_read_at_an_unbelievable_rate_is_read_at_the_cameras() {
+        let ms = |d: Duration| d.as_secs_f64() * 1000.0;
+        assert!((ms(file_pace(25.0, 10.0)) - 40.0).abs() < 1e-9);
+        assert!((ms(file_pace(1000.0, 10.0)) - 1.0).abs() < 1e-9);
+        for bad in [
+            0.0,
+            -5.0,
+            1e-300,
+            0.1,
+            1000.5,
+            1e300,
+            f64::NAN,
+            f64::INFINITY,
+        ] {
+            assert!((ms(file_pace(bad, 20.0)) - 50.0).abs() < 1e-9, "{bad}");
+        }
+        // A camera rate out of the range too: 10 Hz.
+        assert!((ms(file_pace(1e-300, 0.0)) - 100.0).abs() < 1e-9);
     }
 }
