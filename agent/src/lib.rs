@@ -693,6 +693,8 @@ struct Core {
     /// their states go into `world` as they are put, not through this agent's own
     /// subscription ([`Core::put_waiting`]).
     own_heard: HashSet<u32>,
+    /// The ids of the scenario's robots: a run-time adjacency names no others.
+    scenario_ids: HashSet<u32>,
 }
 
 /// The agent's publishers: each hosted robot's command and state keys, and the
@@ -741,6 +743,7 @@ impl Core {
         drops: socioform_net::Drops,
         robots: HashMap<u32, Robot>,
         world: World,
+        scenario_ids: HashSet<u32>,
     ) -> Core {
         Core {
             params,
@@ -759,6 +762,7 @@ impl Core {
             batch_heard_at: None,
             own_heard: split_neighbours(&robots).0.into_iter().collect(),
             robots,
+            scenario_ids,
         }
     }
 
@@ -840,11 +844,24 @@ impl Core {
             }
             match event {
                 Event::Adjacency(m) => {
-                    if m.stamp < self.adjacency_stamp {
+                    // As for every other input, a graph in use that the clock has
+                    // since left behind (stamped ahead of it) gives way.
+                    if m.stamp < self.adjacency_stamp && !future(self.adjacency_stamp) {
                         self.drops.drop_one(
                             "adjacency",
                             "old",
                             "an older adjacency than the one in use",
+                        );
+                        continue;
+                    }
+                    // A graph is taken whole or not at all: one naming a robot the
+                    // scenario does not hold would have the agent wait for (and
+                    // subscribe to) a neighbour that never comes.
+                    if let Some(j) = m.ids.iter().find(|j| !self.scenario_ids.contains(j)) {
+                        self.drops.drop_one(
+                            "adjacency",
+                            "unknown-id",
+                            &format!("the adjacency names robot {j}, not in the scenario"),
                         );
                         continue;
                     }
@@ -949,7 +966,11 @@ impl Core {
             // A robot still waiting for its reference, or called blind (its pose
             // old against the clock, which may not have been heard yet), is
             // decided again on the next pose even of the same instant.
+            // A robot last answered on a stamp the clock has since left behind (a
+            // simulation clock started again, a pose stamped ahead within the
+            // tolerance) is decided again, as a stored pose of such a stamp gives way.
             let ready = m.stamp - r.last_answered >= self.min_gap
+                || future(r.last_answered)
                 || ((r.mode == "waiting" || r.mode == "blind") && r.reference.is_some());
             if !ready {
                 continue;
@@ -1235,6 +1256,7 @@ pub async fn run(
         bus.drops.clone(),
         robots,
         world,
+        scenario.robots.iter().map(|r| r.id).collect(),
     )));
     // Wakes the loop when the pose batch's subscriber has answered and left it
     // something to do.
@@ -1281,7 +1303,9 @@ pub async fn run(
     let mut pose_keys = Some(subscribe_pose_keys().await?);
     {
         let (tx, drops, k) = (tx.clone(), bus.drops.clone(), keys.clone());
-        let known: HashSet<u32> = scenario.obstacles.iter().map(|o| o.id).collect();
+        // Only the round obstacles move or are localized: a wall's id on this key
+        // is no obstacle this agent knows, as in the pose batch.
+        let known = round_obstacles.clone();
         subs.push(
             bus.subscribe::<ObstaclePose, _>(&keys.obstacle_pose_all(), move |key, m| {
                 if k.id_at(key, 2) != Some(m.id) {
@@ -1741,6 +1765,7 @@ mod tests {
             socioform_net::Drops::default(),
             HashMap::from([(1, r)]),
             World::default(),
+            HashSet::from([1]),
         );
         let instant = |core: &mut Core| core.take_batch(vec![pose(1, 0.0, 0.0, 0.0)], Vec::new());
         let first = instant(&mut core);
@@ -1780,6 +1805,7 @@ mod tests {
             drops.clone(),
             HashMap::from([(1, robot())]),
             World::default(),
+            HashSet::from([1]),
         );
         let obstacle = |stamp: f64, x: f64| ObstaclePose {
             schema: SCHEMA,
@@ -2205,6 +2231,7 @@ mod tests {
                 (4, with(4, vec![])),
             ]),
             World::default(),
+            HashSet::from([1, 2, 3, 4]),
         );
         assert_eq!(core.own_heard, HashSet::from([2]));
         for id in [1, 2, 4] {
@@ -2251,6 +2278,95 @@ mod tests {
         assert_eq!(core.own_heard, HashSet::from([1, 2]));
         core.keep_own_state(&state(1, 7.0));
         assert_eq!(core.world.states[&1].stamp, 7.0);
+    }
+
+    /// A robot answered on a wall-clock stamp before the simulation clock was heard
+    /// (or before a simulator started again from 0) is decided again on the
+    /// clock's instants: the stamp it last answered is ahead of the clock now.
+    #[test]
+    fn a_robot_answered_ahead_of_the_clock_is_decided_again() {
+        let clock = socioform_net::FollowedClock::default();
+        let opts = Options {
+            ids: vec![1],
+            rate_hz: 10.0,
+            timeouts: Timeouts::default(),
+            pose_gain: 1.0,
+            host_wait: std::time::Duration::ZERO,
+        };
+        let wall = socioform_net::clock::wall_now();
+        let mut r = robot();
+        r.reference = Some(reference(wall));
+        let mut core = Core::new(
+            Params::paper(),
+            &opts,
+            clock.clone(),
+            socioform_net::Drops::default(),
+            HashMap::from([(1, r)]),
+            World::default(),
+            HashSet::from([1]),
+        );
+        let first = core.take_batch(vec![pose(1, wall, 0.0, 0.0)], Vec::new());
+        assert_eq!(first.decisions.len(), 1);
+        assert_eq!(first.decisions[0].cmd.answers, wall);
+        assert!(clock.tick(0.0, 4.0, true));
+        for k in 1..=3 {
+            let t = 0.1 * k as f64;
+            let taken = core.take_batch(vec![pose(1, t, 0.0, 0.0)], Vec::new());
+            assert_eq!(taken.decisions.len(), 1, "the instant {t} is decided");
+            assert_eq!(taken.decisions[0].cmd.answers, t);
+        }
+    }
+
+    fn graph(stamp: f64, ids: Vec<u32>) -> Adjacency {
+        let n = ids.len();
+        let mut adjacency = vec![vec![0.0; n]; n];
+        adjacency[0][n - 1] = 1.0;
+        Adjacency {
+            schema: SCHEMA,
+            stamp,
+            ids,
+            adjacency,
+        }
+    }
+
+    /// A run-time adjacency naming a robot the scenario does not hold is dropped
+    /// whole (no neighbour that never comes, no subscription for it); one stamped
+    /// ahead of the clock (wall time, before a simulation clock was heard) gives
+    /// way to a later graph on the clock's time.
+    #[test]
+    fn a_run_time_adjacency_names_only_the_scenarios_robots_and_gives_way_to_the_clock() {
+        let clock = socioform_net::FollowedClock::default();
+        let opts = Options {
+            ids: vec![1],
+            rate_hz: 10.0,
+            timeouts: Timeouts::default(),
+            pose_gain: 1.0,
+            host_wait: std::time::Duration::ZERO,
+        };
+        let drops = socioform_net::Drops::default();
+        let mut core = Core::new(
+            Params::paper(),
+            &opts,
+            clock.clone(),
+            drops.clone(),
+            HashMap::from([(1, robot())]),
+            World::default(),
+            HashSet::from([1, 2, 3]),
+        );
+        let taken = core.take(vec![Event::Adjacency(graph(1.0, vec![1, 2, 9]))]);
+        assert_eq!(taken.wanted, None);
+        assert_eq!(drops.total(), 1, "{:?}", drops.snapshot());
+        assert_eq!(core.robots[&1].neighbours, robot().neighbours);
+
+        let wall = socioform_net::clock::wall_now();
+        let taken = core.take(vec![Event::Adjacency(graph(wall, vec![1, 2]))]);
+        assert_eq!(taken.wanted, Some(vec![2]));
+        assert_eq!(core.robots[&1].neighbours, vec![(2, 1.0)]);
+        assert!(clock.tick(5.0, 1.0, true));
+        let taken = core.take(vec![Event::Adjacency(graph(5.0, vec![1, 3]))]);
+        assert_eq!(taken.wanted, Some(vec![3]), "the clock's graph is taken");
+        assert_eq!(core.robots[&1].neighbours, vec![(3, 1.0)]);
+        assert_eq!(drops.total(), 1, "{:?}", drops.snapshot());
     }
 
     #[test]
