@@ -358,11 +358,20 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
+            // SIGINT or SIGTERM ends the run where it is, its outputs written whole.
+            let stop = match socioform_net::shutdown::flag() {
+                Ok(stop) => stop,
+                Err(e) => {
+                    eprintln!("error: listening for SIGINT and SIGTERM: {e}");
+                    return ExitCode::FAILURE;
+                }
+            };
             let opts = run::RunOptions {
                 out: out.clone(),
                 progress: std::io::stderr().is_terminal(),
                 plot: !no_plot,
                 source: Some(source),
+                stop: Some(stop),
             };
             run::run(s, &opts).map(|report| {
                 print_summary(&report, &out);

@@ -834,8 +834,27 @@ pub fn trajectories_png(plot: &TrajectoryPlot, path: &Path) -> Result<()> {
         path.display()
     );
     ensure_fonts()?;
-    draw_trajectories(plot, path)
+    png_atomic(path, |partial| draw_trajectories(plot, partial))
         .with_context(|| format!("drawing the trajectory plot {}", path.display()))
+}
+
+/// Draws a PNG with `draw` into a hidden file beside `path` (its name ending in
+/// `.png` too, as the bitmap backend picks the format by it), then renames it to
+/// `path`: a run stopped while it draws, however it stops, leaves either the
+/// whole new picture or none, never half of one.
+pub fn png_atomic(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .with_context(|| format!("{} has no file name", path.display()))?;
+    let partial = path.with_file_name(format!(".{name}.partial.png"));
+    let drawn = draw(&partial);
+    if drawn.is_err() {
+        let _ = std::fs::remove_file(&partial);
+    }
+    drawn?;
+    std::fs::rename(&partial, path)
+        .with_context(|| format!("rename {} to {}", partial.display(), path.display()))
 }
 
 fn draw_trajectories(plot: &TrajectoryPlot, path: &Path) -> Result<()> {
@@ -1292,11 +1311,13 @@ mod tests {
 
     #[test]
     fn plot_example_for_eyes() {
-        // The realistic example, kept at a fixed place to look at.
-        let path = std::env::temp_dir().join("plot-check.png");
+        // The realistic example, kept (its path printed) to look at; a name of
+        // its own per run, so that two runs at once never draw into one file.
+        let path = temp_png("example");
         trajectories_png(&example(), &path).expect("plot drawn");
         let bytes = std::fs::read(&path).expect("png written");
         assert_eq!(png_size(&bytes).0, WIDTH);
+        println!("the example plot: {}", path.display());
     }
 
     #[test]

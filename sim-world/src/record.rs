@@ -69,12 +69,20 @@ pub fn safety_radius(world: &World) -> f64 {
 /// Simulated seconds between two camera frames kept in a live recording.
 pub const CAMERA_EVERY_S: f64 = 1.0;
 
+/// How far (simulated s) a camera frame heard may be stamped ahead of the
+/// world's newest instant recorded and still be kept: one put while the world
+/// steps on (the frame of the instant just stepped to).
+pub const CAMERA_AHEAD_S: f64 = 1.0;
+
 /// The recording of one run.
 pub struct RunRecording {
     writer: RecordingWriter,
     keys: Keys,
     next_obstacles_t: f64,
     next_camera_t: f64,
+    /// The world's newest instant recorded: a camera frame stamped ahead of it is
+    /// no frame of this run's (sim-world renders the instant it is at).
+    world_t: f64,
     scene_every: u64,
     instants: u64,
 }
@@ -105,6 +113,7 @@ impl RunRecording {
             keys: keys.clone(),
             next_obstacles_t: 0.0,
             next_camera_t: f64::NEG_INFINITY,
+            world_t: 0.0,
             // A scene update carries every robot: above 25 robots, fewer updates.
             scene_every: (robots as u64).div_ceil(25).max(1),
             instants: 0,
@@ -119,6 +128,7 @@ impl RunRecording {
     /// Records the truth of every robot at the world's instant, and the scene.
     pub fn truth(&mut self, world: &World) -> anyhow::Result<()> {
         let t = world.t;
+        self.world_t = self.world_t.max(t);
         for r in &world.robots {
             let m = r.truth(t);
             self.writer.write_message(&self.keys.sim_truth(r.id), &m)?;
@@ -134,6 +144,7 @@ impl RunRecording {
     /// (truth, poses, references, virtual centers, clock, obstacles, scene).
     pub fn instant(&mut self, world: &World) -> anyhow::Result<()> {
         let t = world.t;
+        self.world_t = self.world_t.max(t);
         let s = &world.scenario;
         self.writer.write_message(
             &self.keys.sim_clock(),
@@ -271,6 +282,7 @@ impl RunRecording {
             if h.encoding != socioform_wire::camera::MONO8
                 || h.step != h.width
                 || h.stamp < self.next_camera_t
+                || h.stamp > self.world_t + CAMERA_AHEAD_S
             {
                 return Ok(false);
             }
@@ -449,5 +461,44 @@ impl LiveRecording {
             .lock()
             .map_err(|_| anyhow::anyhow!("recording poisoned"))?;
         r.close()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use socioform_wire::camera::{encode_frame, Frame};
+
+    /// A camera frame stamped far ahead of the run (a foreign put) is not
+    /// recorded, nor does it keep the run's own frames out for the rest of it.
+    #[test]
+    fn a_camera_frame_stamped_ahead_of_the_run_is_left_out_and_keeps_no_frame_out() {
+        let out = std::env::temp_dir().join(format!(
+            "socioform-record-camera-{}-{:?}",
+            std::process::id(),
+            std::thread::current().id()
+        ));
+        std::fs::create_dir_all(&out).expect("scratch dir");
+        let keys = Keys::new("test").expect("keys");
+        let mut rec =
+            RunRecording::create(&out, &keys, None, "live", "vision", 1).expect("recording");
+        let frame = |stamp: f64| encode_frame(&Frame::mono8(stamp, 1, "camera", 8, 4, vec![0; 32]));
+        let key = keys.sim_camera();
+        assert!(!rec.heard(&key, &frame(1e300)).expect("heard"));
+        assert!(
+            !rec.heard(&key, &frame(5.0)).expect("heard"),
+            "ahead of t = 0"
+        );
+        assert!(
+            rec.heard(&key, &frame(0.0)).expect("heard"),
+            "the run's own frame"
+        );
+        assert!(
+            !rec.heard(&key, &frame(0.5)).expect("heard"),
+            "one a second"
+        );
+        assert!(rec.heard(&key, &frame(1.0)).expect("heard"));
+        rec.finish().expect("finish");
+        let _ = std::fs::remove_dir_all(&out);
     }
 }

@@ -3,7 +3,10 @@
 
 use std::fs::{self, File};
 use std::io::Write;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use anyhow::Context;
 use socioform_core::coverage::RobotFrames;
@@ -24,6 +27,9 @@ pub struct TrajectoryWriter {
     /// a crash leaves whole lines up to the last second.
     pending: Vec<u8>,
     last_flush_t: f64,
+    /// The instant last sampled: a run that ends on a sample instant (or is
+    /// stopped before its first step) samples its last instant once, not twice.
+    last_t: Option<f64>,
 }
 
 impl TrajectoryWriter {
@@ -34,10 +40,16 @@ impl TrajectoryWriter {
             out,
             pending: Vec::with_capacity(64 * 1024),
             last_flush_t: 0.0,
+            last_t: None,
         })
     }
 
+    /// Writes every robot's row at the world's instant, once per instant.
     pub fn sample(&mut self, world: &World) -> anyhow::Result<()> {
+        if self.last_t == Some(world.t) {
+            return Ok(());
+        }
+        self.last_t = Some(world.t);
         for r in &world.robots {
             writeln!(
                 self.pending,
@@ -65,6 +77,16 @@ impl TrajectoryWriter {
     }
 }
 
+/// A run that ends on an error or a panic before [`TrajectoryWriter::finish`]
+/// still writes the rows it holds.
+impl Drop for TrajectoryWriter {
+    fn drop(&mut self) {
+        if !self.pending.is_empty() {
+            let _ = self.flush();
+        }
+    }
+}
+
 /// Writes `value` as pretty JSON to `path` through a temporary file and a rename,
 /// so a reader never sees half a file.
 pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
@@ -85,6 +107,9 @@ pub struct RunOptions {
     pub plot: bool,
     /// The scenario's text, kept in the recording so `sim-world score` can re-score it.
     pub source: Option<crate::record::ScenarioSource>,
+    /// Set when a stop is asked for (SIGINT, SIGTERM: `socioform_net::shutdown::flag`):
+    /// the run ends at the step it is at and writes what was run.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 /// The samples kept in memory for the plot: (t, x, y, theta) per robot.
@@ -102,16 +127,17 @@ pub fn simulate(
         if k > 0 {
             on_step(k, n);
         }
-        Ok(())
+        Ok(ControlFlow::Continue(()))
     })
 }
 
 /// [`simulate`] with the world handed to `on_step`, at step 0 (the start) and after
-/// every step.
+/// every step; `on_step` may end the run there (`ControlFlow::Break`), its last
+/// instant then sampled too.
 pub fn simulate_observed(
     scenario: Scenario,
     mut on_sample: impl FnMut(&World) -> anyhow::Result<()>,
-    mut on_step: impl FnMut(&World, u64, u64) -> anyhow::Result<()>,
+    mut on_step: impl FnMut(&World, u64, u64) -> anyhow::Result<ControlFlow<()>>,
 ) -> anyhow::Result<(World, Recorder)> {
     let mut world = World::new(scenario);
     let mut recorder = Recorder::new(&world);
@@ -121,7 +147,9 @@ pub fn simulate_observed(
     let paths_end = world.scenario.paths_end();
     let settle = world.scenario.settle_time;
     on_sample(&world)?;
-    on_step(&world, 0, steps)?;
+    if on_step(&world, 0, steps)?.is_break() {
+        return Ok((world, recorder));
+    }
     for k in 1..=steps {
         world.step(dt);
         let sample = k % sample_every == 0;
@@ -129,7 +157,12 @@ pub fn simulate_observed(
         if sample {
             on_sample(&world)?;
         }
-        on_step(&world, k, steps)?;
+        if on_step(&world, k, steps)?.is_break() {
+            if !sample {
+                on_sample(&world)?;
+            }
+            break;
+        }
         if settle > 0.0 && world.t + 1e-9 >= paths_end && recorder.all_settled(world.t, settle) {
             if !sample {
                 on_sample(&world)?;
@@ -186,7 +219,11 @@ pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
                     b.set_position(k);
                 }
             }
-            Ok(())
+            if opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst)) {
+                tracing::warn!(t = world.t, "stopped by a signal; writing what was run");
+                return Ok(ControlFlow::Break(()));
+            }
+            Ok(ControlFlow::Continue(()))
         },
     )?;
     rec.finish()?;

@@ -249,5 +249,6 @@ pub fn timeseries_of_recording(scenario: &Scenario, out: &Path) -> anyhow::Resul
 /// Draws the time series: formation error per group, smallest separation with the
 /// collision line, commanded speed.
 pub fn timeseries_png(s: &TimeSeries, title: &str, path: &Path) -> anyhow::Result<()> {
-    crate::timeseries::draw(s, title, path).with_context(|| format!("draw {}", path.display()))
+    crate::plot::png_atomic(path, |partial| crate::timeseries::draw(s, title, partial))
+        .with_context(|| format!("draw {}", path.display()))
 }

@@ -10,6 +10,8 @@
 
 use std::future::Future;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use tokio::sync::watch;
 
@@ -30,6 +32,33 @@ pub fn listen() -> Shutdown {
         let _ = tx.send(true);
     });
     Shutdown(rx)
+}
+
+/// A stop asked for by SIGINT or SIGTERM, for a process that runs without a
+/// Tokio runtime (`sim-world run`, in one process): the flag is set by the first
+/// signal, heard on a thread of its own whose listeners are installed before this
+/// returns.
+pub fn flag() -> std::io::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let set = stop.clone();
+    std::thread::Builder::new()
+        .name("signals".into())
+        .spawn(move || {
+            rt.block_on(async move {
+                let os = os_signal();
+                let _ = ready_tx.send(());
+                os.await;
+                set.store(true, Ordering::SeqCst);
+            })
+        })?;
+    ready_rx
+        .recv()
+        .map_err(|_| std::io::Error::other("the signal thread ended before it listened"))?;
+    Ok(stop)
 }
 
 impl Shutdown {

@@ -18,6 +18,10 @@ use crate::{schema, RecordError};
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 /// A chunk is also closed once it holds this many bytes.
 pub const CHUNK_BYTES: u64 = 1 << 20;
+/// The most distinct keys a recording gives a channel ([`RecordingWriter::write_key`]):
+/// four per robot for a thousand robots and room to spare, well under MCAP's
+/// 65 535 channel ids.
+pub const MAX_KEYS: usize = 16_384;
 /// Chunks are compressed with zstd at this level, in the thread that writes (no
 /// compression workers to compete with the lab's processes for the cores): the
 /// JSON of a run, its scene above all, shrinks several times over at little cost.
@@ -204,6 +208,13 @@ impl RecordingWriter {
             self.refused += 1;
             return Ok(false);
         };
+        // Keys come from the network: past MAX_KEYS distinct ones (a put on ever new
+        // ids), a new key is refused, not given a channel (MCAP's channel ids are
+        // 16 bits, and each channel is kept until the recording is finished).
+        if self.channels.len() >= MAX_KEYS && !self.channels.contains_key(key) {
+            self.refused += 1;
+            return Ok(false);
+        }
         let id = self.channel(key, group.schema_name(), || schema::of_group(group))?;
         self.write_raw(key, id, crate::stamp_ns(stamp), payload)?;
         Ok(true)
@@ -381,6 +392,33 @@ mod tests {
             .iter()
             .all(|m| m.schema_name == "socioform.Truth"));
         assert_eq!(r.messages[3].log_time, 100_000_000);
+    }
+
+    /// Puts on ever new ids (any u32 names a robot on the wire) stop getting
+    /// channels at MAX_KEYS; the keys already recorded are still written.
+    #[test]
+    fn keys_past_the_most_a_recording_holds_are_refused() {
+        let path = scratch("many-keys");
+        let keys = Keys::new("lab").expect("ns");
+        let mut w = RecordingWriter::create(&path, "lab", &BTreeMap::new()).expect("create");
+        for id in 1..=MAX_KEYS as u32 {
+            assert!(w
+                .write_message(&keys.sim_truth(id), &truth(0.0, id))
+                .expect("write"));
+        }
+        let past = MAX_KEYS as u32 + 1;
+        assert!(!w
+            .write_message(&keys.sim_truth(past), &truth(0.1, past))
+            .expect("write"));
+        assert_eq!(w.refused(), 1);
+        assert!(w
+            .write_message(&keys.sim_truth(7), &truth(0.1, 7))
+            .expect("write"));
+        w.finish().expect("finish");
+        assert_eq!(
+            crate::read(&path).expect("read").messages.len(),
+            MAX_KEYS + 1
+        );
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Nothing lost (SPEC §5): SIGINT or SIGTERM to `lab` or to `sim-world` mid-run
-//! leaves a complete output directory; SIGKILL of sim-world leaves a
-//! trajectories.csv of whole rows up to the last simulated second before the kill.
+//! (live, or `sim-world run` in one process) leaves a complete output directory;
+//! SIGKILL of sim-world leaves a trajectories.csv of whole rows up to the last
+//! simulated second before the kill.
 
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -34,11 +35,22 @@ async fn follow_truth(
     (session, now, sub)
 }
 
-/// A complete output directory: whole rows up to at least `reached` (minus one
-/// sample period), a report that parses and covers the run, and the plot.
-fn assert_complete(out: &Path, reached: f64) {
+/// A complete output directory of a paper run made in `mode` ("live",
+/// "in-process"): whole rows up to at least `reached` (minus one sample period),
+/// each instant once for every robot, a report that parses and covers the run, the
+/// recording finished (its footer written), and both plots whole.
+fn assert_complete(out: &Path, reached: f64, mode: &str) {
     let s = scenario("paper-fig10");
     let rows = whole_rows(&out.join("trajectories.csv"));
+    let mut per_t: std::collections::BTreeMap<i64, usize> = Default::default();
+    for r in &rows {
+        *per_t.entry((r.0 * 1e3).round() as i64).or_default() += 1;
+    }
+    let uneven: Vec<(&i64, &usize)> = per_t.iter().filter(|(_, &n)| n != s.robots.len()).collect();
+    assert!(
+        uneven.is_empty(),
+        "instants (ms) without exactly one row per robot: {uneven:?}"
+    );
     let last = rows.iter().map(|r| r.0).fold(0.0, f64::max);
     println!(
         "{}: {} rows up to t = {last:.2} s (stopped at {reached:.2} s)",
@@ -55,22 +67,39 @@ fn assert_complete(out: &Path, reached: f64) {
     );
     let text = std::fs::read_to_string(out.join("report.json")).expect("report.json");
     let report: serde_json::Value = serde_json::from_str(&text).expect("report.json is JSON");
-    assert_eq!(report["mode"], "live");
+    assert_eq!(report["mode"], mode);
     assert_eq!(
         report["robots"].as_array().map(Vec::len),
         Some(s.robots.len()),
         "report: {report}"
     );
+    // A live run counts what it dropped; a run in one process hears nothing.
     assert!(
-        report["dropped"]["total"].is_u64(),
+        mode != "live" || report["dropped"]["total"].is_u64(),
         "report has no dropped section"
     );
-    let png = std::fs::read(out.join("trajectories.png")).expect("trajectories.png");
+    for name in ["trajectories.png", "timeseries.png"] {
+        let png = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(
+            png.starts_with(b"\x89PNG\r\n\x1a\n") && png.ends_with(b"IEND\xaeB`\x82"),
+            "{name} is not a whole PNG ({} bytes)",
+            png.len()
+        );
+    }
+    // An MCAP file ends with its magic after the footer once finished; one cut
+    // short by a crash does not.
+    let mcap = std::fs::read(out.join("recording.mcap")).expect("recording.mcap");
     assert!(
-        png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 1000,
-        "trajectories.png is not a whole PNG ({} bytes)",
-        png.len()
+        mcap.ends_with(b"\x89MCAP0\r\n") && mcap.len() > 100,
+        "recording.mcap was not finished ({} bytes)",
+        mcap.len()
     );
+    let partial: Vec<String> = std::fs::read_dir(out)
+        .expect("read the output directory")
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.contains(".partial.") || n.ends_with(".tmp"))
+        .collect();
+    assert!(partial.is_empty(), "files left half-written: {partial:?}");
 }
 
 async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) -> String {
@@ -94,7 +123,7 @@ async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) -> String {
         "sim-world did not say it was stopped by SIG{sig}; see {}",
         lab.out.display()
     );
-    assert_complete(&lab.out, reached);
+    assert_complete(&lab.out, reached, "live");
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
     log
 }
@@ -175,7 +204,7 @@ fn stop_lab_mid_run(sig: &str, code: i32) {
         "lab exited with {status} on SIG{sig}; see {}",
         out.display()
     );
-    assert_complete(&out, at);
+    assert_complete(&out, at, "live");
 }
 
 #[test]
@@ -186,6 +215,87 @@ fn sigint_to_lab_mid_run_leaves_a_complete_output_directory() {
 #[test]
 fn sigterm_to_lab_mid_run_leaves_a_complete_output_directory() {
     stop_lab_mid_run("TERM", 143);
+}
+
+/// `sim-world run` (the whole run in one process, no Zenoh) on the paper scenario
+/// made to run on for a day of simulated time, stopped by `sig` once
+/// trajectories.csv has reached 20 s: it ends there and writes everything.
+fn stop_in_process_run(sig: &str) {
+    let out = scratch("stop-run");
+    let text = std::fs::read_to_string(workspace().join("deploy/scenarios/paper-fig10.toml"))
+        .expect("read paper-fig10.toml");
+    let endless = text
+        .replace("duration = 150.0", "duration = 86400.0")
+        .replace("settle_time = 5.0", "settle_time = 0.0");
+    assert_ne!(
+        endless, text,
+        "paper-fig10.toml's duration and settle_time lines changed"
+    );
+    let path = out.join("paper-endless.toml");
+    std::fs::write(&path, endless).expect("write the scenario");
+    let mut child = std::process::Command::new(binary("sim-world"))
+        .arg("run")
+        .arg("--scenario")
+        .arg(&path)
+        .arg("--out")
+        .arg(out.join("run"))
+        .stdout(std::process::Stdio::null())
+        .stderr(
+            std::fs::File::create(out.join("sim-world.err.log"))
+                .map(std::process::Stdio::from)
+                .expect("log"),
+        )
+        .spawn()
+        .expect("start sim-world run");
+    let csv = out.join("run/trajectories.csv");
+    let reached = |csv: &Path| -> f64 {
+        std::fs::read_to_string(csv)
+            .ok()
+            .and_then(|t| {
+                t.lines()
+                    .rev()
+                    .find_map(|l| l.split(',').next()?.parse::<f64>().ok())
+            })
+            .unwrap_or(0.0)
+    };
+    let start = Instant::now();
+    while reached(&csv) < 20.0 {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            panic!(
+                "sim-world run exited with {s} before 20 s; see {}",
+                out.display()
+            );
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "the run did not reach 20 s; see {}",
+            out.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let at = reached(&csv);
+    signal(child.id(), sig);
+    let status = socioform_tests::wait_exit(&mut child, "sim-world run", Duration::from_secs(60));
+    let log = std::fs::read_to_string(out.join("sim-world.err.log")).unwrap_or_default();
+    assert!(
+        status.success(),
+        "sim-world run exited with {status} on SIG{sig}:\n{log}"
+    );
+    assert!(
+        log.contains("stopped by a signal"),
+        "sim-world run did not say it was stopped by SIG{sig}:\n{log}"
+    );
+    assert_complete(&out.join("run"), at, "in-process");
+}
+
+#[test]
+fn sigint_to_an_in_process_run_leaves_a_complete_output_directory() {
+    stop_in_process_run("INT");
+}
+
+#[test]
+fn sigterm_to_an_in_process_run_leaves_a_complete_output_directory() {
+    stop_in_process_run("TERM");
 }
 
 /// SIGKILL gives sim-world no chance to write: what is on disk must still be
