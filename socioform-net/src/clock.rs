@@ -40,11 +40,16 @@ impl FollowedClock {
     /// returned. A clock silent for [`CLOCK_SILENCE`] wall seconds accepts any tick,
     /// so a restarted simulator, or a process that was stopped, follows again.
     pub fn tick(&self, sim: f64, scale: f64, running: bool) -> bool {
+        self.tick_at(sim, scale, running, Instant::now())
+    }
+
+    /// [`Self::tick`], heard at wall instant `at`.
+    fn tick_at(&self, sim: f64, scale: f64, running: bool, at: Instant) -> bool {
         let Ok(mut g) = self.last.lock() else {
             return false;
         };
         if let Some(last) = *g {
-            let waited = last.at.elapsed().as_secs_f64();
+            let waited = at.saturating_duration_since(last.at).as_secs_f64();
             let behind = sim < last.sim - 1e-6;
             let ahead = sim > last.sim + waited * last.scale + CLOCK_SLACK;
             if waited < CLOCK_SILENCE && (behind || ahead) {
@@ -53,7 +58,7 @@ impl FollowedClock {
         }
         *g = Some(Tick {
             sim,
-            at: Instant::now(),
+            at,
             scale,
             running,
         });
@@ -78,8 +83,15 @@ impl FollowedClock {
     /// time since, scaled, but by at most one second of simulated time (a clock
     /// that stops is not run ahead); or wall time.
     pub fn now(&self) -> f64 {
+        self.now_at(Instant::now())
+    }
+
+    /// [`Self::now`] at wall instant `at`.
+    fn now_at(&self, at: Instant) -> f64 {
         match self.last.lock().ok().and_then(|g| *g) {
-            Some(t) if t.running => t.sim + (t.at.elapsed().as_secs_f64() * t.scale).min(1.0),
+            Some(t) if t.running => {
+                t.sim + (at.saturating_duration_since(t.at).as_secs_f64() * t.scale).min(1.0)
+            }
             Some(t) => t.sim,
             None => wall_now(),
         }
@@ -109,15 +121,38 @@ impl FollowedClock {
 mod tests {
     use super::*;
 
+    /// Wall instants given, not read: nothing here depends on how fast the test
+    /// runs (a stall past [`CLOCK_SILENCE`] would otherwise accept any tick).
     #[test]
     fn a_clock_that_jumps_is_refused_and_one_that_follows_is_taken() {
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + std::time::Duration::from_millis(ms);
         let c = FollowedClock::default();
-        assert!(c.tick(10.0, 4.0, true));
-        assert!(c.tick(10.05, 4.0, true));
-        assert!(!c.tick(1e9, 4.0, true), "far future");
-        assert!(!c.tick(-5.0, 4.0, true), "far past");
-        assert!(!c.tick(0.0, 4.0, true), "back to the start");
-        assert!(c.tick(10.1, 4.0, true));
-        assert!((c.now() - 10.1).abs() < 1.0);
+        assert!(c.tick_at(10.0, 4.0, true, at(0)));
+        assert!(c.tick_at(10.05, 4.0, true, at(50)));
+        assert!(!c.tick_at(1e9, 4.0, true, at(60)), "far future");
+        assert!(!c.tick_at(-5.0, 4.0, true, at(60)), "far past");
+        assert!(!c.tick_at(0.0, 4.0, true, at(60)), "back to the start");
+        // The refused ticks left the clock where the last taken one put it.
+        assert_eq!(c.heard(), 10.05);
+        assert_eq!(c.now_at(at(50)), 10.05);
+        assert!(c.tick_at(10.1, 4.0, true, at(100)));
+        assert_eq!(c.heard(), 10.1);
+        assert_eq!(c.now_at(at(100)), 10.1);
+        // Running, it runs ahead at its scale, by at most a second.
+        assert!(
+            (c.now_at(at(150)) - 10.3).abs() < 1e-9,
+            "{}",
+            c.now_at(at(150))
+        );
+        assert!(
+            (c.now_at(at(10_000)) - 11.1).abs() < 1e-9,
+            "{}",
+            c.now_at(at(10_000))
+        );
+        // Stopped, it stays where it stopped.
+        assert!(c.tick_at(10.2, 4.0, false, at(200)));
+        assert!(!c.running());
+        assert_eq!(c.now_at(at(10_000)), 10.2);
     }
 }

@@ -78,12 +78,29 @@ async fn watch(
     (w, subs)
 }
 
-fn wait_until(what: &str, limit: Duration, f: impl Fn() -> bool) {
+/// Waits, without holding up the test's runtime, until `f` holds; fails after
+/// `limit`.
+async fn wait_until(what: &str, limit: Duration, f: impl Fn() -> bool) {
     let start = Instant::now();
     while !f() {
         assert!(start.elapsed() < limit, "{what} not within {limit:?}");
-        std::thread::sleep(Duration::from_millis(20));
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
+}
+
+/// Once an attack has ended at simulated time `end`, waits until robot 1's truth
+/// has a sample stamped at least 1 s (simulated) later, and returns that stamp:
+/// a robot's command times out after 0.5 s simulated (sim-world's
+/// `--cmd-timeout`), so by then any command that got through has moved it.
+async fn settled_after(w: &Mutex<Watch>, end: f64) -> f64 {
+    let after = || lock(w).r1.iter().map(|t| t.0).find(|&t| t >= end + 1.0);
+    wait_until(
+        &format!("robot 1's truth at t >= {:.1} s", end + 1.0),
+        Duration::from_secs(30),
+        || after().is_some(),
+    )
+    .await;
+    after().expect("a truth after the attack")
 }
 
 /// For `wall` seconds, publishes on `session` the largest forward steps for robot 1
@@ -184,22 +201,29 @@ async fn another_identity_cannot_command_robot_1_nor_impersonate_the_localizatio
     wait_until("the clock running at 2 s", Duration::from_secs(90), || {
         let g = lock(&w);
         g.running && g.now >= 2.0
-    });
+    })
+    .await;
 
     for who in [Some("agent-2"), Some("observer"), None] {
         let name = who.unwrap_or("no credentials");
         let session = match lab.session(who).await {
             Ok(s) => s,
-            Err(e) => {
+            // Only a session without credentials may be refused outright; an
+            // identity the rules know must get a session, so that its
+            // commands are the ones tested.
+            Err(e) if who.is_none() => {
                 println!("{name}: the router refused the session: {e}");
                 continue;
             }
+            Err(e) => panic!(
+                "the router refused {name}'s session: {e}; see {}",
+                lab.out.display()
+            ),
         };
         let from = lock(&w).now;
         let sent = attack(&session, &ns, &w, Duration::from_secs(3)).await;
-        // Let what may have got through reach the robot.
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        let to = lock(&w).now;
+        let end = lock(&w).now;
+        let to = settled_after(&w, end).await;
         let moved = r1_moved(&w, from, to);
         println!("{name}: {sent} commands for robot 1 over t = {from:.1}..{to:.1} s; robot 1 moved {moved:.4} m");
         assert!(moved < 1e-6, "robot 1 moved {moved} m on {name}'s commands");
@@ -215,7 +239,8 @@ async fn another_identity_cannot_command_robot_1_nor_impersonate_the_localizatio
         .collect();
     wait_until("the router's beat", Duration::from_secs(10), || {
         lock(&beats).iter().any(|z| router.contains(z))
-    });
+    })
+    .await;
     {
         let b = lock(&beats);
         assert!(
@@ -262,8 +287,8 @@ async fn another_identity_cannot_command_robot_1_nor_impersonate_the_localizatio
         .expect("agent-1's session");
     let from = lock(&w).now;
     attack(&agent1, &ns, &w, Duration::from_secs(3)).await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let to = lock(&w).now;
+    let end = lock(&w).now;
+    let to = settled_after(&w, end).await;
     let moved = r1_moved(&w, from, to);
     println!("agent-1: robot 1 moved {moved:.3} m over t = {from:.1}..{to:.1} s");
     assert!(
@@ -327,12 +352,13 @@ async fn without_access_control_the_same_attack_moves_robot_1() {
     wait_until("the clock running at 2 s", Duration::from_secs(90), || {
         let g = lock(&w);
         g.running && g.now >= 2.0
-    });
+    })
+    .await;
     let attacker = lab.session().await;
     let from = lock(&w).now;
     attack(&attacker, &ns, &w, Duration::from_secs(3)).await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let to = lock(&w).now;
+    let end = lock(&w).now;
+    let to = settled_after(&w, end).await;
     let moved = r1_moved(&w, from, to);
     println!("no access control: robot 1 moved {moved:.3} m over t = {from:.1}..{to:.1} s");
     assert!(moved > 0.1, "the attack moved robot 1 only {moved} m");

@@ -27,7 +27,10 @@ struct Heard {
     log: Vec<String>,
 }
 
-fn wait_until(
+/// Waits until `done` holds of what the test heard, failing after `limit` or if
+/// mesh-peer ends. It sleeps on the test's runtime (not the thread), so that the
+/// test's beater and putter, tasks on that runtime, keep running meanwhile.
+async fn wait_until(
     heard: &Mutex<Heard>,
     child: &mut std::process::Child,
     limit: Duration,
@@ -55,7 +58,7 @@ fn wait_until(
         if let Ok(Some(status)) = child.try_wait() {
             panic!("mesh-peer ended ({status}) while waiting for: {what}");
         }
-        std::thread::sleep(Duration::from_millis(20));
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
 
@@ -136,7 +139,8 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
         Duration::from_secs(30),
         "mesh-peer links to the test's session",
         |h| linked(h, SampleKind::Put) == 1,
-    );
+    )
+    .await;
 
     // The n-th close (from 1) of mesh-peer's transport, when the test heard it.
     let nth_close = |h: &Heard, n: usize| {
@@ -186,7 +190,8 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
         GRACE + Duration::from_secs(10),
         "mesh-peer cuts the link of a session that declared itself and never beat",
         |h| linked(h, SampleKind::Delete) >= 1 && linked(h, SampleKind::Put) >= 2,
-    );
+    )
+    .await;
     {
         let h = lock(&heard);
         let cut = nth_close(&h, 1).expect("a close");
@@ -229,7 +234,8 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
         Duration::from_secs(10),
         "mesh-peer hears a message put after the first beat",
         |h| h.heard.iter().any(|&t| t > beating),
-    );
+    )
+    .await;
     let closes = linked(&lock(&heard), SampleKind::Delete);
     no_cut_for("a beating session", closes).await;
 
@@ -246,7 +252,8 @@ async fn a_link_whose_peer_is_silent_is_cut_and_made_again_and_a_beating_peer_or
         GRACE + Duration::from_secs(10),
         "mesh-peer cuts the link of a session that stopped beating and makes it again",
         |h| linked(h, SampleKind::Delete) > closes && linked(h, SampleKind::Put) > opens,
-    );
+    )
+    .await;
     putter.abort();
     {
         let h = lock(&heard);

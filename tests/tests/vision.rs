@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use socioform_core::Vec2;
 use socioform_tests::{
-    assert_paper_acceptance, binary, free_port, scenario, scratch, watch_token, workspace,
+    assert_paper_acceptance, binary, free_port, lock, scenario, scratch, watch_token, workspace,
 };
 use socioform_vision::render::{Kind, Renderer, Thing};
 use socioform_wire::camera::{encode_frame, Frame, FRAME_ENCODING};
@@ -40,25 +40,46 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
     let session = zenoh::open(c).await.expect("open session");
 
     let poses: Arc<Mutex<Vec<(u32, f64, bool)>>> = Arc::default();
-    let p2 = poses.clone();
+    // What the callback found wrong: it runs on Zenoh's threads, where a panic
+    // would not fail the test, so it is asserted empty at the end.
+    let bad: Arc<Mutex<Vec<String>>> = Arc::default();
+    let (p2, b2) = (poses.clone(), bad.clone());
     let _sub = session
         .declare_subscriber(format!("{ns}/vlm/**"))
         .callback(move |sample| {
             let bytes = sample.payload().to_bytes();
             let key = sample.key_expr().as_str().to_string();
             if key.ends_with("/vlm/poses") {
-                let b: PoseBatch = decode(&bytes).expect("a pose batch that decodes");
-                assert!(b
-                    .robots
-                    .iter()
-                    .all(|p| p.quality >= 0.0 && p.quality <= 1.0));
+                match decode::<PoseBatch>(&bytes) {
+                    Ok(b) => {
+                        if let Some(p) = b
+                            .robots
+                            .iter()
+                            .find(|p| !(p.quality >= 0.0 && p.quality <= 1.0))
+                        {
+                            lock(&b2).push(format!(
+                                "{key}: robot {} of quality {} in a batch",
+                                p.id, p.quality
+                            ));
+                        }
+                    }
+                    Err(e) => lock(&b2).push(format!("{key}: not a pose batch: {e}")),
+                }
             } else if key.contains("/vlm/robot/") {
-                let p: RobotPose = decode(&bytes).expect("a robot pose that decodes");
-                assert!(p.quality >= 0.0 && p.quality <= 1.0 && p.x.is_finite());
-                p2.lock().expect("lock").push((p.id, p.stamp, true));
+                match decode::<RobotPose>(&bytes) {
+                    Ok(p) => {
+                        if !(p.quality >= 0.0 && p.quality <= 1.0 && p.x.is_finite()) {
+                            lock(&b2).push(format!("{key}: quality {}, x = {}", p.quality, p.x));
+                        }
+                        lock(&p2).push((p.id, p.stamp, true));
+                    }
+                    Err(e) => lock(&b2).push(format!("{key}: not a robot pose: {e}")),
+                }
             } else {
-                let p: ObstaclePose = decode(&bytes).expect("an obstacle pose that decodes");
-                p2.lock().expect("lock").push((p.id, p.stamp, false));
+                match decode::<ObstaclePose>(&bytes) {
+                    Ok(p) => lock(&p2).push((p.id, p.stamp, false)),
+                    Err(e) => lock(&b2).push(format!("{key}: not an obstacle pose: {e}")),
+                }
             }
         })
         .await
@@ -277,8 +298,34 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
         .status()
         .expect("kill");
     assert!(stopped.success());
-    let status = child.wait().expect("wait");
+    // It ends on SIGTERM within a deadline; one that hangs is killed and fails
+    // the test rather than hanging it.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "vlm-server still runs 30 s after SIGTERM; see {}",
+                out.display()
+            );
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
     assert!(status.success(), "vlm-server exited with {status}");
+    // vlm-server has ended: it publishes nothing more.
+    {
+        let b = lock(&bad);
+        assert!(
+            b.is_empty(),
+            "{} bad publications of vlm-server, the first: {:#?}",
+            b.len(),
+            &b[..b.len().min(5)]
+        );
+    }
     let mut summary = String::new();
     child
         .stdout
