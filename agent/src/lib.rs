@@ -1610,6 +1610,17 @@ mod tests {
         }
     }
 
+    /// The options of an agent hosting `ids` at 10 Hz, with no wait for its mates.
+    fn test_options(ids: Vec<u32>) -> Options {
+        Options {
+            ids,
+            rate_hz: 10.0,
+            timeouts: Timeouts::default(),
+            pose_gain: 1.0,
+            host_wait: std::time::Duration::ZERO,
+        }
+    }
+
     fn robot() -> Robot {
         Robot {
             id: 1,
@@ -1749,13 +1760,7 @@ mod tests {
     #[test]
     fn a_robot_called_blind_before_the_clock_was_heard_is_decided_again_on_the_same_instant() {
         let clock = socioform_net::FollowedClock::default();
-        let opts = Options {
-            ids: vec![1],
-            rate_hz: 10.0,
-            timeouts: Timeouts::default(),
-            pose_gain: 1.0,
-            host_wait: std::time::Duration::ZERO,
-        };
+        let opts = test_options(vec![1]);
         let mut r = robot();
         r.reference = Some(reference(0.0));
         let mut core = Core::new(
@@ -1790,13 +1795,7 @@ mod tests {
     fn an_older_obstacle_pose_is_let_go_without_a_drop() {
         let clock = socioform_net::FollowedClock::default();
         assert!(clock.tick(5.0, 1.0, false));
-        let opts = Options {
-            ids: vec![1],
-            rate_hz: 10.0,
-            timeouts: Timeouts::default(),
-            pose_gain: 1.0,
-            host_wait: std::time::Duration::ZERO,
-        };
+        let opts = test_options(vec![1]);
         let drops = socioform_net::Drops::default();
         let mut core = Core::new(
             Params::paper(),
@@ -2208,13 +2207,7 @@ mod tests {
     /// brought either; and a run-time adjacency adds the mates it names.
     #[test]
     fn hosted_mates_states_are_kept_as_they_are_put() {
-        let opts = Options {
-            ids: vec![1, 2, 4],
-            rate_hz: 10.0,
-            timeouts: Timeouts::default(),
-            pose_gain: 1.0,
-            host_wait: std::time::Duration::ZERO,
-        };
+        let opts = test_options(vec![1, 2, 4]);
         let with = |id: u32, neighbours: Vec<(u32, f64)>| Robot {
             id,
             neighbours,
@@ -2286,13 +2279,7 @@ mod tests {
     #[test]
     fn a_robot_answered_ahead_of_the_clock_is_decided_again() {
         let clock = socioform_net::FollowedClock::default();
-        let opts = Options {
-            ids: vec![1],
-            rate_hz: 10.0,
-            timeouts: Timeouts::default(),
-            pose_gain: 1.0,
-            host_wait: std::time::Duration::ZERO,
-        };
+        let opts = test_options(vec![1]);
         let wall = socioform_net::clock::wall_now();
         let mut r = robot();
         r.reference = Some(reference(wall));
@@ -2336,13 +2323,7 @@ mod tests {
     #[test]
     fn a_run_time_adjacency_names_only_the_scenarios_robots_and_gives_way_to_the_clock() {
         let clock = socioform_net::FollowedClock::default();
-        let opts = Options {
-            ids: vec![1],
-            rate_hz: 10.0,
-            timeouts: Timeouts::default(),
-            pose_gain: 1.0,
-            host_wait: std::time::Duration::ZERO,
-        };
+        let opts = test_options(vec![1]);
         let drops = socioform_net::Drops::default();
         let mut core = Core::new(
             Params::paper(),

@@ -151,6 +151,42 @@ async fn sigterm_to_sim_world_behind_its_pace_stops_it_mid_run() {
     );
 }
 
+/// The time of the last row of `csv` (0 before there is one).
+fn last_row_t(csv: &Path) -> f64 {
+    std::fs::read_to_string(csv)
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .rev()
+                .find_map(|l| l.split(',').next()?.parse::<f64>().ok())
+        })
+        .unwrap_or(0.0)
+}
+
+/// Waits until `child` (`what`) has written rows of `csv` up to `t` s, and
+/// returns the last row's time; fails if it ends first or after `limit`.
+fn wait_for_rows(
+    child: &mut std::process::Child,
+    what: &str,
+    csv: &Path,
+    t: f64,
+    limit: Duration,
+) -> f64 {
+    let start = Instant::now();
+    while last_row_t(csv) < t {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            panic!("{what} exited with {s} before {t} s; see {}", csv.display());
+        }
+        assert!(
+            start.elapsed() < limit,
+            "{what} did not reach {t} s within {limit:?}; see {}",
+            csv.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    last_row_t(csv)
+}
+
 /// `lab up` as a child, stopped by `sig` once trajectories.csv has reached 8 s.
 fn stop_lab_mid_run(sig: &str, code: i32) {
     let out = scratch("stop-lab");
@@ -172,30 +208,13 @@ fn stop_lab_mid_run(sig: &str, code: i32) {
         )
         .spawn()
         .expect("start lab");
-    let csv = out.join("trajectories.csv");
-    let reached = |csv: &Path| -> f64 {
-        std::fs::read_to_string(csv)
-            .ok()
-            .and_then(|t| {
-                t.lines()
-                    .rev()
-                    .find_map(|l| l.split(',').next()?.parse::<f64>().ok())
-            })
-            .unwrap_or(0.0)
-    };
-    let start = Instant::now();
-    while reached(&csv) < 8.0 {
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            panic!("lab exited with {s} before 8 s; see {}", out.display());
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(180),
-            "the run did not reach 8 s; see {}",
-            out.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let at = reached(&csv);
+    let at = wait_for_rows(
+        &mut child,
+        "lab",
+        &out.join("trajectories.csv"),
+        8.0,
+        Duration::from_secs(180),
+    );
     signal(child.id(), sig);
     let status = socioform_tests::wait_exit(&mut child, "lab", Duration::from_secs(60));
     assert_eq!(
@@ -247,33 +266,13 @@ fn stop_in_process_run(sig: &str) {
         )
         .spawn()
         .expect("start sim-world run");
-    let csv = out.join("run/trajectories.csv");
-    let reached = |csv: &Path| -> f64 {
-        std::fs::read_to_string(csv)
-            .ok()
-            .and_then(|t| {
-                t.lines()
-                    .rev()
-                    .find_map(|l| l.split(',').next()?.parse::<f64>().ok())
-            })
-            .unwrap_or(0.0)
-    };
-    let start = Instant::now();
-    while reached(&csv) < 20.0 {
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            panic!(
-                "sim-world run exited with {s} before 20 s; see {}",
-                out.display()
-            );
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "the run did not reach 20 s; see {}",
-            out.display()
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    let at = reached(&csv);
+    let at = wait_for_rows(
+        &mut child,
+        "sim-world run",
+        &out.join("run/trajectories.csv"),
+        20.0,
+        Duration::from_secs(120),
+    );
     signal(child.id(), sig);
     let status = socioform_tests::wait_exit(&mut child, "sim-world run", Duration::from_secs(60));
     let log = std::fs::read_to_string(out.join("sim-world.err.log")).unwrap_or_default();
