@@ -26,10 +26,10 @@ pub struct TrackParams {
     /// A measurement farther than this from the prediction (m) starts a new track.
     /// Default 0.5.
     pub max_jump: f64,
-    /// A measurement older than the track's by up to this (s) is ignored (a frame
-    /// that came late); older still, time went back (a simulation started again,
-    /// or the track was stamped ahead of its clock) and the track starts again.
-    /// Default 0.1.
+    /// A measurement older than the track's is ignored (a frame that came late,
+    /// a stray one); [`BEHIND_IN_A_ROW`] in a row older by more than this (s) mean
+    /// time went back (a simulation started again, or the track was stamped ahead
+    /// of its clock), and the track starts again. Default 0.1.
     pub max_back: f64,
     /// Time constant (s) of the published velocity's smoothing. Default
     /// `PERCEPTION_TAU` (0.5).
@@ -99,10 +99,17 @@ impl Axis {
     }
 }
 
+/// How many measurements in a row older than the track's by more than
+/// [`TrackParams::max_back`] start it again: one or two are frames that came late
+/// or a stray publisher's, and are ignored.
+pub const BEHIND_IN_A_ROW: u32 = 3;
+
 /// One marker's track.
 #[derive(Debug, Clone, Copy)]
 pub struct Track {
     t: f64,
+    /// The measurements in a row older than `t` by more than `max_back`.
+    behind: u32,
     x: Axis,
     y: Axis,
     heading: f64,
@@ -116,6 +123,7 @@ impl Track {
     pub fn new(t: f64, position: Vec2, heading: f64, p: &TrackParams) -> Track {
         Track {
             t,
+            behind: 0,
             x: Axis::new(position.x, p.measure_sigma),
             y: Axis::new(position.y, p.measure_sigma),
             heading,
@@ -131,10 +139,10 @@ impl Track {
     }
 
     /// Takes a measurement at time `t` and returns the estimate. A measurement
-    /// older than the track's by at most `max_back` is ignored (the estimate
-    /// stays); after a long gap, a jump, or time going back further, the track
-    /// starts again from the measurement, so that a track once stamped far ahead
-    /// never holds its estimate against every later frame.
+    /// older than the track's is ignored (the estimate stays); after a long gap, a
+    /// jump, or time going back by more than `max_back` [`BEHIND_IN_A_ROW`] times
+    /// in a row, the track starts again from the measurement, so that a track once
+    /// stamped far ahead never holds its estimate against every later frame.
     pub fn update(
         &mut self,
         t: f64,
@@ -144,6 +152,11 @@ impl Track {
         p: &TrackParams,
     ) -> Estimate {
         let dt = t - self.t;
+        if dt < -p.max_back {
+            self.behind = self.behind.saturating_add(1);
+        } else {
+            self.behind = 0;
+        }
         if dt > 0.0 {
             let q = p.accel_sigma * p.accel_sigma;
             let (mut x, mut y) = (self.x, self.y);
@@ -170,7 +183,7 @@ impl Track {
                 self.perceived += (walked - self.perceived) * k;
                 self.measured = position;
             }
-        } else if (dt == 0.0 && self.updates == 1) || dt < -p.max_back {
+        } else if (dt == 0.0 && self.updates == 1) || self.behind >= BEHIND_IN_A_ROW {
             *self = Track::new(t, position, heading, p);
         }
         let young = (f64::from(self.updates) / 3.0).min(1.0);
@@ -245,24 +258,56 @@ mod tests {
     #[test]
     fn time_going_back_starts_a_new_track() {
         let p = TrackParams::default();
+        assert_eq!(BEHIND_IN_A_ROW, 3);
         for ahead in [1000.0, 1e300] {
             // Followed from t = 0, then one measurement stamped far ahead.
             let mut tr = Track::new(0.0, Vec2::zeros(), 0.0, &p);
             tr.update(0.1, Vec2::new(0.01, 0.0), 0.0, 1.0, &p);
             tr.update(ahead, Vec2::new(0.02, 0.0), 0.0, 1.0, &p);
-            // The clock's next frames: their own positions, not the one held.
-            let e = tr.update(0.2, Vec2::new(0.5, 0.3), 0.4, 1.0, &p);
+            // The clock's next two frames are ignored, the third starts again:
+            // their own positions, not the one held.
+            for t in [0.2, 0.3] {
+                let e = tr.update(t, Vec2::new(0.5, 0.3), 0.4, 1.0, &p);
+                assert_eq!(e.position, Vec2::new(0.02, 0.0), "at {t} after {ahead}");
+            }
+            let e = tr.update(0.4, Vec2::new(0.5, 0.3), 0.4, 1.0, &p);
             assert_eq!(e.position, Vec2::new(0.5, 0.3), "after {ahead}");
             assert_eq!(e.heading, 0.4);
-            assert_eq!(tr.last_seen(), 0.2);
-            let e = tr.update(0.3, Vec2::new(0.516, 0.3), 0.4, 1.0, &p);
+            assert_eq!(tr.last_seen(), 0.4);
+            let e = tr.update(0.5, Vec2::new(0.516, 0.3), 0.4, 1.0, &p);
             assert!((e.position - Vec2::new(0.516, 0.3)).norm() < 0.01, "{e:?}");
             assert!(e.velocity.x > 0.0, "{e:?}");
         }
         // A simulation started again: its clock back at 0 from 500 s.
         let mut tr = Track::new(500.0, Vec2::new(2.0, 1.0), 0.0, &p);
-        let e = tr.update(0.0, Vec2::new(-1.0, 0.5), 1.0, 1.0, &p);
+        tr.update(0.0, Vec2::new(-1.0, 0.5), 1.0, 1.0, &p);
+        tr.update(0.1, Vec2::new(-1.0, 0.5), 1.0, 1.0, &p);
+        let e = tr.update(0.2, Vec2::new(-1.0, 0.5), 1.0, 1.0, &p);
         assert_eq!(e.position, Vec2::new(-1.0, 0.5));
         assert_eq!(e.velocity, Vec2::zeros());
+    }
+
+    /// One old frame, or two, between the track's own (a frame that came late, a
+    /// stray publisher's) change nothing: the walk is followed on, its velocity
+    /// kept.
+    #[test]
+    fn a_stray_old_frame_does_not_start_the_track_again() {
+        let p = TrackParams::default();
+        let v = Vec2::new(0.2, 0.0);
+        let mut tr = Track::new(0.0, Vec2::zeros(), 0.0, &p);
+        for k in 1..=30 {
+            let t = k as f64 * 0.1;
+            tr.update(t, v * t, 0.0, 1.0, &p);
+            if k % 10 == 0 {
+                for old in [0.5, 0.6] {
+                    let e = tr.update(old, Vec2::new(-4.0, 2.0), 0.0, 1.0, &p);
+                    assert!((e.position - v * t).norm() < 0.01, "{e:?}");
+                }
+            }
+        }
+        let e = tr.update(3.1, v * 3.1, 0.0, 1.0, &p);
+        assert!((e.position - v * 3.1).norm() < 0.01, "{e:?}");
+        assert!((e.velocity - v).norm() < 0.03, "{e:?}");
+        assert_eq!(e.quality, 1.0);
     }
 }

@@ -74,6 +74,15 @@ impl Gate {
         }
     }
 
+    /// The gate of frames from a camera read here (`v4l2:`, `file:`, `images:`):
+    /// stamps only. Their image is already in memory, and a camera or video
+    /// sharper than the model is still followed, its intrinsics scaled.
+    pub fn stamps_only() -> Gate {
+        Gate {
+            max_pixels: u64::MAX,
+        }
+    }
+
     /// Whether the frame of header `h` is looked at, `now` the followed clock's time.
     pub fn check(&self, h: &FrameHeader, now: f64) -> Result<(), Refused> {
         if !h.stamp.is_finite() {
@@ -389,8 +398,11 @@ mod tests {
         };
         assert!((x_at(&mut p, 1.0, 3.0) - 3.0).abs() < 0.01);
         x_at(&mut p, 1e300, 3.0);
-        // The clock's next frames give where the robot is now.
-        assert!((x_at(&mut p, 1.1, 3.5) - 3.5).abs() < 0.01);
-        assert!((x_at(&mut p, 1.2, 3.52) - 3.52).abs() < 0.01);
+        // The clock's next two frames are taken for frames that came late; from
+        // the third on, they give where the robot is now.
+        assert!((x_at(&mut p, 1.1, 3.5) - 3.0).abs() < 0.01);
+        assert!((x_at(&mut p, 1.2, 3.5) - 3.0).abs() < 0.01);
+        assert!((x_at(&mut p, 1.3, 3.5) - 3.5).abs() < 0.01);
+        assert!((x_at(&mut p, 1.4, 3.52) - 3.52).abs() < 0.01);
     }
 }

@@ -1,10 +1,11 @@
 //! The networked process: a source fills the latest-frame slot, one task takes the
 //! newest frame, runs the [`Pipeline`], publishes the poses, writes debug frames,
 //! logs a status line every `status_every` and a summary when it stops. A frame
-//! the [`Gate`](crate::Gate) refuses (stamped ahead of the followed clock, or far
-//! larger than the camera model's image) is dropped and counted under
-//! `bad_input` (`frame/future-stamp`, `frame/too-large`) before its image is
-//! copied, and never takes the place of the frame waiting in the slot.
+//! from the network that the [`Gate`](crate::Gate) refuses (stamped ahead of the
+//! followed clock, or far larger than the camera model's image) is dropped and
+//! counted under `bad_input` (`frame/future-stamp`, `frame/too-large`) before its
+//! image is copied, and never takes the place of the frame waiting in the slot; a
+//! frame read here is judged by its stamp alone.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -185,8 +186,11 @@ pub async fn run(
         };
         let h = &frame.header;
         superseded.saw(h.seq);
-        // The network's frames were judged as they came; a capture's are judged here.
-        if refused(&gate, h, &clock, &bus.drops) {
+        // The network's frames were judged as they came; a capture's are judged
+        // here, by their stamps only.
+        if !matches!(opts.source, Source::Zenoh)
+            && refused(&crate::Gate::stamps_only(), h, &clock, &bus.drops)
+        {
             continue;
         }
         let pixels = if h.step == h.width {
