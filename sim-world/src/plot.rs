@@ -1311,13 +1311,18 @@ mod tests {
 
     #[test]
     fn plot_example_for_eyes() {
-        // The realistic example, kept (its path printed) to look at; a name of
-        // its own per run, so that two runs at once never draw into one file.
+        // The realistic example, under a name of its own per run (two runs at
+        // once never draw into one file); kept to look at, its path printed, with
+        // SOCIOFORM_KEEP_PLOTS set.
         let path = temp_png("example");
         trajectories_png(&example(), &path).expect("plot drawn");
         let bytes = std::fs::read(&path).expect("png written");
+        if std::env::var_os("SOCIOFORM_KEEP_PLOTS").is_some() {
+            println!("the example plot: {}", path.display());
+        } else {
+            let _ = std::fs::remove_file(&path);
+        }
         assert_eq!(png_size(&bytes).0, WIDTH);
-        println!("the example plot: {}", path.display());
     }
 
     #[test]

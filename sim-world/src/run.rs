@@ -64,9 +64,13 @@ impl TrajectoryWriter {
         Ok(())
     }
 
+    /// Writes the rows held. They are let go of first: rows a failed write cut
+    /// short are never written again (by [`Drop`]) after the part that went out.
     fn flush(&mut self) -> anyhow::Result<()> {
-        self.out.write_all(&self.pending)?;
-        self.pending.clear();
+        let mut rows = std::mem::take(&mut self.pending);
+        self.out.write_all(&rows)?;
+        rows.clear();
+        self.pending = rows;
         Ok(())
     }
 

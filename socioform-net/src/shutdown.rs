@@ -37,7 +37,8 @@ pub fn listen() -> Shutdown {
 /// A stop asked for by SIGINT or SIGTERM, for a process that runs without a
 /// Tokio runtime (`sim-world run`, in one process): the flag is set by the first
 /// signal, heard on a thread of its own whose listeners are installed before this
-/// returns.
+/// returns. A second signal ends the process at once (exit code 130), as a second
+/// Ctrl-C does elsewhere: for a user who will not wait for the outputs.
 pub fn flag() -> std::io::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -49,10 +50,15 @@ pub fn flag() -> std::io::Result<Arc<AtomicBool>> {
         .name("signals".into())
         .spawn(move || {
             rt.block_on(async move {
-                let os = os_signal();
+                let first = os_signal();
                 let _ = ready_tx.send(());
-                os.await;
+                first.await;
+                // Listening again before the flag is set: no second signal is missed.
+                let second = os_signal();
                 set.store(true, Ordering::SeqCst);
+                second.await;
+                eprintln!("a second signal: stopping at once, the outputs left as they are");
+                std::process::exit(130);
             })
         })?;
     ready_rx

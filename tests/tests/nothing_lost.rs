@@ -36,10 +36,11 @@ async fn follow_truth(
 }
 
 /// A complete output directory of a paper run made in `mode` ("live",
-/// "in-process"): whole rows up to at least `reached` (minus one sample period),
-/// each instant once for every robot, a report that parses and covers the run, the
+/// "in-process") to last `duration` s and stopped at `reached` s: whole rows up to
+/// at least `reached` (minus one sample period) and short of `duration`, each
+/// instant once for every robot, a report that parses and covers the run, the
 /// recording finished (its footer written), and both plots whole.
-fn assert_complete(out: &Path, reached: f64, mode: &str) {
+fn assert_complete(out: &Path, reached: f64, duration: f64, mode: &str) {
     let s = scenario("paper-fig10");
     let rows = whole_rows(&out.join("trajectories.csv"));
     let mut per_t: std::collections::BTreeMap<i64, usize> = Default::default();
@@ -62,8 +63,8 @@ fn assert_complete(out: &Path, reached: f64, mode: &str) {
         "trajectories end at {last} s, the run reached {reached} s"
     );
     assert!(
-        last < s.duration,
-        "the run was not stopped mid-way: trajectories reach {last} s"
+        last < duration,
+        "the run was not stopped mid-way: trajectories reach {last} s of {duration} s"
     );
     let text = std::fs::read_to_string(out.join("report.json")).expect("report.json");
     let report: serde_json::Value = serde_json::from_str(&text).expect("report.json is JSON");
@@ -123,7 +124,7 @@ async fn stop_sim_world_mid_run(sig: &str, time_scale: f64) -> String {
         "sim-world did not say it was stopped by SIG{sig}; see {}",
         lab.out.display()
     );
-    assert_complete(&lab.out, reached, "live");
+    assert_complete(&lab.out, reached, scenario("paper-fig10").duration, "live");
     let _ = tokio::time::timeout(Duration::from_secs(2), session.close()).await;
     log
 }
@@ -223,7 +224,7 @@ fn stop_lab_mid_run(sig: &str, code: i32) {
         "lab exited with {status} on SIG{sig}; see {}",
         out.display()
     );
-    assert_complete(&out, at, "live");
+    assert_complete(&out, at, scenario("paper-fig10").duration, "live");
 }
 
 #[test]
@@ -236,6 +237,10 @@ fn sigterm_to_lab_mid_run_leaves_a_complete_output_directory() {
     stop_lab_mid_run("TERM", 143);
 }
 
+/// The in-process run's duration (s): a day, which no run reaches before it is
+/// stopped (the paper's 150 s it may pass, running far faster than real time).
+const ENDLESS_S: f64 = 86400.0;
+
 /// `sim-world run` (the whole run in one process, no Zenoh) on the paper scenario
 /// made to run on for a day of simulated time, stopped by `sig` once
 /// trajectories.csv has reached 20 s: it ends there and writes everything.
@@ -244,7 +249,7 @@ fn stop_in_process_run(sig: &str) {
     let text = std::fs::read_to_string(workspace().join("deploy/scenarios/paper-fig10.toml"))
         .expect("read paper-fig10.toml");
     let endless = text
-        .replace("duration = 150.0", "duration = 86400.0")
+        .replace("duration = 150.0", &format!("duration = {ENDLESS_S:.1}"))
         .replace("settle_time = 5.0", "settle_time = 0.0");
     assert_ne!(
         endless, text,
@@ -284,7 +289,7 @@ fn stop_in_process_run(sig: &str) {
         log.contains("stopped by a signal"),
         "sim-world run did not say it was stopped by SIG{sig}:\n{log}"
     );
-    assert_complete(&out.join("run"), at, "in-process");
+    assert_complete(&out.join("run"), at, ENDLESS_S, "in-process");
 }
 
 #[test]
