@@ -693,8 +693,9 @@ struct Core {
     /// their states go into `world` as they are put, not through this agent's own
     /// subscription ([`Core::put_waiting`]).
     own_heard: HashSet<u32>,
-    /// The ids of the scenario's robots: a run-time adjacency names no others.
-    scenario_ids: HashSet<u32>,
+    /// The ids of the scenario's robots: a run-time adjacency names no others
+    /// (the set the pose subscribers judge poses by).
+    scenario_ids: Arc<HashSet<u32>>,
 }
 
 /// The agent's publishers: each hosted robot's command and state keys, and the
@@ -743,7 +744,7 @@ impl Core {
         drops: socioform_net::Drops,
         robots: HashMap<u32, Robot>,
         world: World,
-        scenario_ids: HashSet<u32>,
+        scenario_ids: Arc<HashSet<u32>>,
     ) -> Core {
         Core {
             params,
@@ -1249,6 +1250,7 @@ pub async fn run(
         robots: publishers,
         cmd_batch,
     });
+    let known_robots: Arc<HashSet<u32>> = Arc::new(scenario.robots.iter().map(|r| r.id).collect());
     let core = Arc::new(Mutex::new(Core::new(
         scenario.params.clone(),
         &opts,
@@ -1256,7 +1258,7 @@ pub async fn run(
         bus.drops.clone(),
         robots,
         world,
-        scenario.robots.iter().map(|r| r.id).collect(),
+        known_robots.clone(),
     )));
     // Wakes the loop when the pose batch's subscriber has answered and left it
     // something to do.
@@ -1281,7 +1283,6 @@ pub async fn run(
     // The per-robot pose keys, heard until the localizer is heard putting whole
     // instants on `<ns>/vlm/poses`, and again once it has been silent there for
     // BATCH_SILENCE (a localizer of SPEC §4's keys only).
-    let known_robots: Arc<HashSet<u32>> = Arc::new(scenario.robots.iter().map(|r| r.id).collect());
     let subscribe_pose_keys = || {
         let (tx, drops, k, bus) = (tx.clone(), bus.drops.clone(), keys.clone(), &bus);
         let known = known_robots.clone();
@@ -1621,6 +1622,25 @@ mod tests {
         }
     }
 
+    /// The core of an agent hosting robot `r` (id 1) alone, with the paper's
+    /// parameters, in a scenario of the robots `scenario_ids`.
+    fn robot_1_core(
+        clock: socioform_net::FollowedClock,
+        drops: socioform_net::Drops,
+        r: Robot,
+        scenario_ids: HashSet<u32>,
+    ) -> Core {
+        Core::new(
+            Params::paper(),
+            &test_options(vec![1]),
+            clock,
+            drops,
+            HashMap::from([(1, r)]),
+            World::default(),
+            Arc::new(scenario_ids),
+        )
+    }
+
     fn robot() -> Robot {
         Robot {
             id: 1,
@@ -1760,16 +1780,12 @@ mod tests {
     #[test]
     fn a_robot_called_blind_before_the_clock_was_heard_is_decided_again_on_the_same_instant() {
         let clock = socioform_net::FollowedClock::default();
-        let opts = test_options(vec![1]);
         let mut r = robot();
         r.reference = Some(reference(0.0));
-        let mut core = Core::new(
-            Params::paper(),
-            &opts,
+        let mut core = robot_1_core(
             clock.clone(),
             socioform_net::Drops::default(),
-            HashMap::from([(1, r)]),
-            World::default(),
+            r,
             HashSet::from([1]),
         );
         let instant = |core: &mut Core| core.take_batch(vec![pose(1, 0.0, 0.0, 0.0)], Vec::new());
@@ -1795,17 +1811,8 @@ mod tests {
     fn an_older_obstacle_pose_is_let_go_without_a_drop() {
         let clock = socioform_net::FollowedClock::default();
         assert!(clock.tick(5.0, 1.0, false));
-        let opts = test_options(vec![1]);
         let drops = socioform_net::Drops::default();
-        let mut core = Core::new(
-            Params::paper(),
-            &opts,
-            clock,
-            drops.clone(),
-            HashMap::from([(1, robot())]),
-            World::default(),
-            HashSet::from([1]),
-        );
+        let mut core = robot_1_core(clock, drops.clone(), robot(), HashSet::from([1]));
         let obstacle = |stamp: f64, x: f64| ObstaclePose {
             schema: SCHEMA,
             stamp,
@@ -2224,7 +2231,7 @@ mod tests {
                 (4, with(4, vec![])),
             ]),
             World::default(),
-            HashSet::from([1, 2, 3, 4]),
+            Arc::new(HashSet::from([1, 2, 3, 4])),
         );
         assert_eq!(core.own_heard, HashSet::from([2]));
         for id in [1, 2, 4] {
@@ -2279,17 +2286,13 @@ mod tests {
     #[test]
     fn a_robot_answered_ahead_of_the_clock_is_decided_again() {
         let clock = socioform_net::FollowedClock::default();
-        let opts = test_options(vec![1]);
         let wall = socioform_net::clock::wall_now();
         let mut r = robot();
         r.reference = Some(reference(wall));
-        let mut core = Core::new(
-            Params::paper(),
-            &opts,
+        let mut core = robot_1_core(
             clock.clone(),
             socioform_net::Drops::default(),
-            HashMap::from([(1, r)]),
-            World::default(),
+            r,
             HashSet::from([1]),
         );
         let first = core.take_batch(vec![pose(1, wall, 0.0, 0.0)], Vec::new());
@@ -2323,15 +2326,11 @@ mod tests {
     #[test]
     fn a_run_time_adjacency_names_only_the_scenarios_robots_and_gives_way_to_the_clock() {
         let clock = socioform_net::FollowedClock::default();
-        let opts = test_options(vec![1]);
         let drops = socioform_net::Drops::default();
-        let mut core = Core::new(
-            Params::paper(),
-            &opts,
+        let mut core = robot_1_core(
             clock.clone(),
             drops.clone(),
-            HashMap::from([(1, robot())]),
-            World::default(),
+            robot(),
             HashSet::from([1, 2, 3]),
         );
         let taken = core.take(vec![Event::Adjacency(graph(1.0, vec![1, 2, 9]))]);
