@@ -430,10 +430,13 @@ impl LiveLab {
     }
 }
 
+/// A child's output going to `<dir>/<name>.log`; a log that cannot be made fails
+/// the test, as its lines are what a failure is read from.
 pub fn log(dir: &std::path::Path, name: &str) -> std::process::Stdio {
-    std::fs::File::create(dir.join(format!("{name}.log")))
+    let path = dir.join(format!("{name}.log"));
+    std::fs::File::create(&path)
         .map(std::process::Stdio::from)
-        .unwrap_or_else(|_| std::process::Stdio::null())
+        .unwrap_or_else(|e| panic!("create {}: {e}", path.display()))
 }
 
 impl Drop for LiveLab {

@@ -391,11 +391,7 @@ fn lab_up_paper_at(tag: &str, k: &str, extra: &[&str]) -> std::path::PathBuf {
         .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
         .arg("--out")
         .arg(&out)
-        .stdout(
-            std::fs::File::create(out.join("lab-stdout.log"))
-                .map(std::process::Stdio::from)
-                .expect("log"),
-        )
+        .stdout(socioform_tests::log(&out, "lab-stdout"))
         .status()
         .expect("run lab");
     assert!(

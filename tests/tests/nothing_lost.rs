@@ -197,16 +197,8 @@ fn stop_lab_mid_run(sig: &str, code: i32) {
         .arg(workspace().join("deploy/scenarios/paper-fig10.toml"))
         .arg("--out")
         .arg(&out)
-        .stdout(
-            std::fs::File::create(out.join("lab-stdout.log"))
-                .map(std::process::Stdio::from)
-                .expect("log"),
-        )
-        .stderr(
-            std::fs::File::create(out.join("lab-stderr.log"))
-                .map(std::process::Stdio::from)
-                .expect("log"),
-        )
+        .stdout(socioform_tests::log(&out, "lab-stdout"))
+        .stderr(socioform_tests::log(&out, "lab-stderr"))
         .spawn()
         .expect("start lab");
     let at = wait_for_rows(
@@ -264,11 +256,7 @@ fn stop_in_process_run(sig: &str) {
         .arg("--out")
         .arg(out.join("run"))
         .stdout(std::process::Stdio::null())
-        .stderr(
-            std::fs::File::create(out.join("sim-world.err.log"))
-                .map(std::process::Stdio::from)
-                .expect("log"),
-        )
+        .stderr(socioform_tests::log(&out, "sim-world.err"))
         .spawn()
         .expect("start sim-world run");
     let at = wait_for_rows(

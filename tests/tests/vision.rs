@@ -101,11 +101,7 @@ async fn vlm_server_survives_bad_frames_and_publishes_only_markers_it_saw() {
             &ns,
         ])
         .stdout(std::process::Stdio::piped())
-        .stderr(
-            std::fs::File::create(out.join("vlm-server.log"))
-                .map(std::process::Stdio::from)
-                .expect("log"),
-        )
+        .stderr(socioform_tests::log(&out, "vlm-server"))
         .spawn()
         .expect("start vlm-server");
     let wait_for = |what: &str, limit: Duration, f: &dyn Fn() -> bool| {
@@ -379,11 +375,7 @@ fn lab_up_with_vision(file: &str, name: &str) -> serde_json::Value {
         .arg(workspace().join("deploy/scenarios").join(file))
         .arg("--out")
         .arg(&out)
-        .stdout(
-            std::fs::File::create(out.join("lab-stdout.log"))
-                .map(std::process::Stdio::from)
-                .expect("log"),
-        )
+        .stdout(socioform_tests::log(&out, "lab-stdout"))
         .status()
         .expect("run lab");
     assert!(
