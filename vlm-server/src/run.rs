@@ -16,7 +16,6 @@ use std::time::Duration;
 use socioform_net::{Bus, FollowedClock};
 use socioform_wire::camera::{decode_frame_header, Frame, FrameHeader};
 use socioform_wire::{Clock, Keys, PoseBatch};
-use tokio::sync::watch;
 
 use crate::source::{self, Source};
 use crate::{debug, Pipeline};
@@ -40,28 +39,6 @@ pub struct Summary {
     pub counts: BTreeMap<String, u64>,
     /// Messages and frames that did not decode or were refused, by kind and cause.
     pub bad_input: BTreeMap<String, u64>,
-}
-
-/// The frames a source numbered that the server never took (replaced in the slot
-/// while the pipeline was busy): the gaps in `seq`, in serial-number arithmetic
-/// (a `seq` up to 2⁶³ ahead of the last is ahead, and wraps after `u64::MAX`; one
-/// behind is a source that started again and skipped nothing).
-#[derive(Debug, Default)]
-struct Superseded {
-    last: Option<u64>,
-    count: u64,
-}
-
-impl Superseded {
-    fn saw(&mut self, seq: u64) {
-        if let Some(prev) = self.last {
-            let ahead = seq.wrapping_sub(prev);
-            if ahead < 1 << 63 {
-                self.count = self.count.saturating_add(ahead.saturating_sub(1));
-            }
-        }
-        self.last = Some(seq);
-    }
 }
 
 /// Drops and counts a frame that `gate` refuses, judged against `clock`.
@@ -88,7 +65,7 @@ pub async fn run(
     opts: Options,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<Summary> {
-    let (slot, mut latest) = watch::channel::<Option<Arc<Frame>>>(None);
+    let (slot, mut latest) = source::slot();
     let clock = FollowedClock::default();
     let _clock_sub = {
         let (c, drops) = (clock.clone(), bus.drops.clone());
@@ -120,7 +97,7 @@ pub async fn run(
                             Ok((header, image)) => {
                                 if !refused(&gate, &header, &clock, &drops) {
                                     let data = bytes[image..].to_vec();
-                                    slot.send_replace(Some(Arc::new(Frame { header, data })));
+                                    slot.put(Frame { header, data });
                                 }
                             }
                             Err(e) => drops.drop_one("frame", e.cause(), &e.to_string()),
@@ -165,13 +142,12 @@ pub async fn run(
     let mut status = tokio::time::interval(opts.status_every);
     status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     status.tick().await;
-    let mut superseded = Superseded::default();
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             _ = status.tick() => {
-                tracing::info!(counts = ?pipeline.counts, superseded = superseded.count, bad_input = ?bus.drops.snapshot(), "status");
+                tracing::info!(counts = ?pipeline.counts, superseded = latest.superseded(), bad_input = ?bus.drops.snapshot(), "status");
                 continue;
             }
             changed = latest.changed() => {
@@ -181,11 +157,11 @@ pub async fn run(
                 }
             }
         }
-        let Some(frame) = latest.borrow_and_update().clone() else {
+        let Some(waiting) = latest.take() else {
             continue;
         };
+        let frame = &waiting.frame;
         let h = &frame.header;
-        superseded.saw(h.seq);
         // The network's frames were judged as they came; a capture's are judged
         // here, by their stamps only.
         if !matches!(opts.source, Source::Zenoh)
@@ -251,39 +227,11 @@ pub async fn run(
         let _ = tokio::task::spawn_blocking(move || r.join()).await;
     }
     let mut counts = pipeline.counts.clone();
-    counts.insert("superseded".into(), superseded.count);
+    counts.insert("superseded".into(), latest.superseded());
     let summary = Summary {
         counts,
         bad_input: bus.drops.snapshot(),
     };
     tracing::info!(counts = ?summary.counts, bad_input = ?summary.bad_input, "vlm-server stopping");
     Ok(summary)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn count(seqs: &[u64]) -> u64 {
-        let mut s = Superseded::default();
-        for &q in seqs {
-            s.saw(q);
-        }
-        s.count
-    }
-
-    #[test]
-    fn superseded_frames_are_the_gaps_in_seq_whatever_its_values() {
-        assert_eq!(count(&[0, 1, 2, 5, 6]), 2);
-        // A source that starts again skips nothing.
-        assert_eq!(count(&[7, 8, 0, 1]), 0);
-        // Wrapping after the largest seq.
-        assert_eq!(count(&[u64::MAX - 1, u64::MAX, 0, 2]), 1);
-        assert_eq!(count(&[u64::MAX, 1]), 1);
-        // Absurd jumps saturate the count.
-        assert_eq!(
-            count(&[0, (1 << 63) - 1, u64::MAX - 1, (1 << 63) - 3]),
-            u64::MAX
-        );
-    }
 }

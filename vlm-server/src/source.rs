@@ -1,7 +1,9 @@
 //! Where frames come from. Every source writes each frame into one latest-frame slot
 //! (a `tokio::sync::watch` channel): a frame that arrives while the pipeline is busy
 //! replaces the one waiting, so the server always works on the newest frame and
-//! never builds a queue. Frames skipped that way are counted (`superseded`).
+//! never builds a queue. A frame replaced that way before the pipeline took it is
+//! counted (`superseded`); a frame the source never put (refused, unreadable, lost
+//! on the way) is not.
 //!
 //! - `zenoh`: the sim camera on `<ns>/sim/camera` (stamped by sim-world's clock);
 //!   frames that do not decode are dropped and counted by cause.
@@ -14,6 +16,7 @@
 //! read (wall time on a real lab).
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -24,8 +27,77 @@ use opencv::{imgcodecs, imgproc, videoio};
 use socioform_wire::Frame;
 use tokio::sync::watch;
 
-/// The slot's sending side.
-pub type Slot = watch::Sender<Option<Arc<Frame>>>;
+/// A frame in the slot, and whether the pipeline has taken it.
+#[derive(Debug)]
+pub struct Waiting {
+    pub frame: Frame,
+    taken: AtomicBool,
+}
+
+/// The slot's sending side: a frame put replaces the one waiting. Every clone puts
+/// into the same slot; the slot closes when the last one is dropped.
+#[derive(Debug, Clone)]
+pub struct Slot {
+    tx: watch::Sender<Option<Arc<Waiting>>>,
+    superseded: Arc<AtomicU64>,
+}
+
+/// The slot's taking side: the pipeline's.
+#[derive(Debug)]
+pub struct Taker {
+    rx: watch::Receiver<Option<Arc<Waiting>>>,
+    superseded: Arc<AtomicU64>,
+}
+
+/// An empty slot.
+pub fn slot() -> (Slot, Taker) {
+    let (tx, rx) = watch::channel(None);
+    let superseded = Arc::new(AtomicU64::new(0));
+    (
+        Slot {
+            tx,
+            superseded: superseded.clone(),
+        },
+        Taker { rx, superseded },
+    )
+}
+
+impl Slot {
+    /// Puts `frame` in the slot; the frame it replaces, if the pipeline never took
+    /// it, is counted superseded.
+    pub fn put(&self, frame: Frame) {
+        let old = self.tx.send_replace(Some(Arc::new(Waiting {
+            frame,
+            taken: AtomicBool::new(false),
+        })));
+        if old.is_some_and(|w| !w.taken.load(Ordering::Acquire)) {
+            self.superseded.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+impl Taker {
+    /// Waits for a frame not yet taken; an error once every [`Slot`] is dropped
+    /// and the last frame was taken.
+    pub async fn changed(&mut self) -> Result<(), watch::error::RecvError> {
+        self.rx.changed().await
+    }
+
+    /// The frame waiting, marked taken. It is marked while the slot is held, so a
+    /// frame put at the same moment either replaces it before (and it counts as
+    /// superseded, this returning the new one) or after (and it does not).
+    pub fn take(&mut self) -> Option<Arc<Waiting>> {
+        let held = self.rx.borrow_and_update();
+        let w = held.clone()?;
+        w.taken.store(true, Ordering::Release);
+        Some(w)
+    }
+
+    /// Frames replaced in the slot before they were taken, so far.
+    pub fn superseded(&self) -> u64 {
+        self.superseded.load(Ordering::Relaxed)
+    }
+}
 
 /// A source named on the command line.
 #[derive(Debug, Clone, PartialEq)]
@@ -112,7 +184,7 @@ pub fn capture(
     camera_fps: f64,
     slot: Slot,
     now: impl Fn() -> f64,
-    stop: Arc<std::sync::atomic::AtomicBool>,
+    stop: Arc<AtomicBool>,
 ) -> anyhow::Result<()> {
     let (mut cap, pace) = match source {
         Source::V4l2(dev) => {
@@ -136,20 +208,13 @@ pub fn capture(
     let mut seq = 0u64;
     let mut img = Mat::default();
     let started = Instant::now();
-    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) {
         if !cap.read(&mut img)? || img.empty() {
             tracing::info!(frames = seq, "the source ended");
             break;
         }
         let (w, h, data) = to_mono8(&img)?;
-        slot.send_replace(Some(Arc::new(Frame::mono8(
-            now(),
-            seq,
-            "camera",
-            w,
-            h,
-            data,
-        ))));
+        slot.put(Frame::mono8(now(), seq, "camera", w, h, data));
         seq += 1;
         if let Some(p) = pace {
             let due = started + p * seq as u32;
@@ -167,7 +232,7 @@ pub fn images(
     fps: f64,
     slot: Slot,
     now: impl Fn() -> f64,
-    stop: Arc<std::sync::atomic::AtomicBool>,
+    stop: Arc<AtomicBool>,
 ) -> anyhow::Result<()> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("read {}", dir.display()))?
@@ -186,7 +251,7 @@ pub fn images(
     let pace = Duration::from_secs_f64(1.0 / fps.clamp(0.1, 1000.0));
     let started = Instant::now();
     for (seq, f) in files.iter().enumerate() {
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if stop.load(Ordering::Relaxed) {
             break;
         }
         let img = imgcodecs::imread(f.display().to_string(), imgcodecs::IMREAD_GRAYSCALE)
@@ -196,14 +261,7 @@ pub fn images(
             continue;
         }
         let (w, h, data) = to_mono8(&img)?;
-        slot.send_replace(Some(Arc::new(Frame::mono8(
-            now(),
-            seq as u64,
-            "images",
-            w,
-            h,
-            data,
-        ))));
+        slot.put(Frame::mono8(now(), seq as u64, "images", w, h, data));
         let due = started + pace * (seq as u32 + 1);
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
@@ -253,5 +311,38 @@ mod tests {
         }
         // A camera rate out of the range too: 10 Hz.
         assert!((ms(file_pace(1e-300, 0.0)) - 100.0).abs() < 1e-9);
+    }
+
+    fn frame(seq: u64) -> Frame {
+        Frame::mono8(seq as f64, seq, "test", 2, 2, vec![0; 4])
+    }
+
+    #[tokio::test]
+    async fn only_frames_replaced_before_they_were_taken_are_superseded() {
+        let (slot, mut taker) = super::slot();
+        assert!(taker.take().is_none());
+        // Seq gaps are not superseded frames: 5 and 9 were never put.
+        slot.put(frame(4));
+        slot.put(frame(6));
+        slot.put(frame(10));
+        assert_eq!(taker.superseded(), 2);
+        taker.changed().await.unwrap();
+        assert_eq!(taker.take().unwrap().frame.header.seq, 10);
+        // Taken, then replaced: not superseded.
+        slot.put(frame(11));
+        assert_eq!(taker.superseded(), 2);
+        taker.changed().await.unwrap();
+        assert_eq!(taker.take().unwrap().frame.header.seq, 11);
+        slot.put(frame(12));
+        let other = slot.clone();
+        other.put(frame(13));
+        assert_eq!(taker.superseded(), 3);
+        drop((slot, other));
+        taker.changed().await.unwrap();
+        assert_eq!(taker.take().unwrap().frame.header.seq, 13);
+        assert!(
+            taker.changed().await.is_err(),
+            "closed once every slot is gone"
+        );
     }
 }
