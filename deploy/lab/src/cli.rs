@@ -27,8 +27,8 @@ pub struct Cli {
 pub enum Command {
     /// Start the whole lab for a scenario, wait for the run to end, print its report
     ///
-    /// Exit status: 0 if sim-world ended the run normally and wrote its report and no other
-    /// process failed; 1 if a process failed or the report is missing; 2 for a bad
+    /// Exit status: 0 if sim-world ended the run normally and wrote all its outputs and no
+    /// other process failed; 1 if a process failed or an output is missing; 2 for a bad
     /// command line or scenario; 130 after Ctrl-C (SIGINT), 143 after SIGTERM.
     ///
     /// Ctrl-C stops sim-world first (it writes its outputs), waits up to 10 s for it, then

@@ -251,12 +251,8 @@ fn robot_frames(vis: &Value, key: &str) -> Vec<String> {
 }
 
 /// Which of sim-world's outputs are in `dir`, as a line.
-pub fn outputs_line(dir: &Path) -> String {
-    let missing: Vec<&str> = OUTPUTS
-        .iter()
-        .copied()
-        .filter(|f| !dir.join(f).is_file())
-        .collect();
+pub fn outputs_line(dir: &Path, not_before: SystemTime) -> String {
+    let missing = missing(dir, not_before);
     let mut line = format!(
         "outputs in {}: {}, lab.log",
         dir.display(),
@@ -266,6 +262,22 @@ pub fn outputs_line(dir: &Path) -> String {
         line.push_str(&format!(" (missing: {})", missing.join(", ")));
     }
     line
+}
+
+/// The [`OUTPUTS`] not in `dir`, or left there by an earlier run (last written
+/// before `not_before`, with the slack [`read`] allows).
+pub fn missing(dir: &Path, not_before: SystemTime) -> Vec<&'static str> {
+    let not_before = not_before
+        .checked_sub(Duration::from_secs(2))
+        .unwrap_or(not_before);
+    OUTPUTS
+        .iter()
+        .copied()
+        .filter(|f| match std::fs::metadata(dir.join(f)) {
+            Ok(m) => !m.is_file() || m.modified().is_ok_and(|t| t < not_before),
+            Err(_) => true,
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -470,14 +482,18 @@ mod tests {
         assert!(read(&dir, now)
             .expect_err("stale")
             .contains("older than this run"));
-        assert!(outputs_line(&dir).ends_with(
-            "(missing: trajectories.csv, trajectories.png, timeseries.png, recording.mcap)"
+        // The stale report.json counts as missing too.
+        assert!(outputs_line(&dir, now).ends_with(
+            "(missing: report.json, trajectories.csv, trajectories.png, timeseries.png, \
+             recording.mcap)"
         ));
+        assert_eq!(missing(&dir, hour_ago), OUTPUTS[1..].to_vec());
         for f in OUTPUTS {
             std::fs::write(dir.join(f), "x").expect("write");
         }
+        assert!(missing(&dir, now).is_empty());
         assert_eq!(
-            outputs_line(&dir),
+            outputs_line(&dir, now),
             format!(
                 "outputs in {}: report.json, trajectories.csv, trajectories.png, \
                  timeseries.png, recording.mcap, lab.log",

@@ -232,7 +232,7 @@ pub fn up(args: UpArgs) -> ExitCode {
             false
         }
     };
-    sink.lab(&report::outputs_line(&args.out));
+    sink.lab(&report::outputs_line(&args.out, started));
 
     let mut problems = if outcome.success() {
         Vec::new()
@@ -241,6 +241,10 @@ pub fn up(args: UpArgs) -> ExitCode {
     };
     if !report_ok {
         problems.push("no usable report.json".into());
+    }
+    let missing = report::missing(&args.out, started);
+    if !missing.is_empty() {
+        problems.push(format!("outputs missing: {}", missing.join(", ")));
     }
     let code = match outcome.stopped_by {
         Some(stop) => {

@@ -24,6 +24,7 @@ printf '%s\n' "$@" > "$LAB_FAKE_DIR/sim-world.args"
 write_outputs() {
   cp "$LAB_FAKE_DIR/report.json" "$out/report.json"
   : > "$out/trajectories.csv"; : > "$out/trajectories.png"
+  : > "$out/timeseries.png"; : > "$out/recording.mcap"
 }
 echo "fake sim-world starting"
 echo "a line on stderr" >&2
@@ -42,6 +43,10 @@ until-signal)
   while :; do sleep 0.01; done ;;
 fail)
   echo "boom" >&2; exit 4 ;;
+partial)
+  # Ends well, but without its plots and its recording.
+  cp "$LAB_FAKE_DIR/report.json" "$out/report.json"; : > "$out/trajectories.csv"
+  exit 0 ;;
 wait-log)
   # Ends once lab has noticed agent-2's crash.
   while ! grep -q "agent-2 exited with code 3" "$out/lab.log" 2>/dev/null; do sleep 0.01; done
@@ -436,6 +441,23 @@ async fn a_failing_sim_world_fails_the_lab() {
     assert!(
         end.stderr
             .contains("failed: sim-world exited with code 4; no usable report.json"),
+        "{}",
+        end.stderr
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_run_that_leaves_an_output_missing_fails_the_lab() {
+    let run = Run::new("sim-partial");
+    let end = run_to_end(run.command("partial", &[])).await;
+    assert_eq!(end.code, Some(1), "{}", end.stderr);
+    // The report is still printed.
+    assert!(end.stdout.contains("lab | paper-fig10"), "{}", end.stdout);
+    assert!(
+        end.stderr.contains(
+            "failed: outputs missing: trajectories.png, timeseries.png, recording.mcap; \
+             exit status 1"
+        ),
         "{}",
         end.stderr
     );
