@@ -853,8 +853,7 @@ pub fn png_atomic(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result
         let _ = std::fs::remove_file(&partial);
     }
     drawn?;
-    std::fs::rename(&partial, path)
-        .with_context(|| format!("rename {} to {}", partial.display(), path.display()))
+    crate::run::replace_durably(&partial, path)
 }
 
 fn draw_trajectories(plot: &TrajectoryPlot, path: &Path) -> Result<()> {

@@ -97,7 +97,27 @@ pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> anyhow:
     let tmp = path.with_extension("json.tmp");
     let text = serde_json::to_string_pretty(value)?;
     fs::write(&tmp, text + "\n").with_context(|| format!("write {}", tmp.display()))?;
-    fs::rename(&tmp, path).with_context(|| format!("rename to {}", path.display()))?;
+    replace_durably(&tmp, path)
+}
+
+/// Renames the finished file `tmp` to `path`, its bytes on the disk first and the
+/// rename after, so that a machine losing power keeps either the old file or the
+/// whole new one, never an empty or half one.
+pub fn replace_durably(tmp: &Path, path: &Path) -> anyhow::Result<()> {
+    fs::File::open(tmp)
+        .and_then(|f| f.sync_all())
+        .with_context(|| format!("sync {}", tmp.display()))?;
+    fs::rename(tmp, path)
+        .with_context(|| format!("rename {} to {}", tmp.display(), path.display()))?;
+    // The directory's entry too; a file system that cannot sync a directory has
+    // nothing more to make durable.
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if let Ok(d) = fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
     Ok(())
 }
 
