@@ -268,4 +268,68 @@ mod tests {
             .dictionary()
             .contains(&format!("agent-1:{}\n", a.password)));
     }
+
+    /// `deploy/acl/paper-fig10/` is what `socioform-acl` writes today for the paper
+    /// scenario (with the example's passwords): a rule changed here without
+    /// regenerating it would leave the example a lab that does not work.
+    #[test]
+    fn the_shipped_example_is_what_socioform_acl_writes_today() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let read = |p: &Path| {
+            std::fs::read_to_string(root.join(p))
+                .unwrap_or_else(|e| panic!("read {}: {e}", p.display()))
+        };
+        let dir = Path::new("deploy/acl/paper-fig10");
+        let scenario = Path::new("deploy/scenarios/paper-fig10.toml");
+        let s = socioform_core::scenario::Scenario::from_toml_str(
+            &read(scenario),
+            &scenario.display().to_string(),
+        )
+        .expect("the paper scenario");
+        let ids: Vec<u32> = s.robots.iter().map(|r| r.id).collect();
+        let mut acl = LabAcl::new("socioform", &ids, true).expect("acl");
+        let dictionary = read(&dir.join("users.txt"));
+        let passwords: std::collections::HashMap<&str, &str> = dictionary
+            .lines()
+            .filter_map(|l| l.split_once(':'))
+            .collect();
+        for i in &mut acl.identities {
+            i.password = passwords
+                .get(i.user.as_str())
+                .unwrap_or_else(|| panic!("{} is not in the example's users.txt", i.user))
+                .to_string();
+        }
+        let regenerate = "regenerate it: socioform-acl --scenario \
+                          deploy/scenarios/paper-fig10.toml --out deploy/acl/paper-fig10";
+        assert_eq!(acl.dictionary(), dictionary, "users.txt; {regenerate}");
+        let json = |p: &Path| -> Value {
+            serde_json::from_str(&read(p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        };
+        assert_eq!(
+            json(&dir.join("router.json5")),
+            acl.router_config("socioform", &dir.join("users.txt")),
+            "router.json5; {regenerate}"
+        );
+        let mut clients: Vec<String> = std::fs::read_dir(root.join(dir).join("clients"))
+            .expect("clients/")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        clients.sort();
+        let mut wanted: Vec<String> = acl
+            .identities
+            .iter()
+            .map(|i| format!("{}.json5", i.user))
+            .collect();
+        wanted.sort();
+        assert_eq!(clients, wanted, "clients/; {regenerate}");
+        for i in &acl.identities {
+            let p = dir.join("clients").join(format!("{}.json5", i.user));
+            assert_eq!(
+                Some(json(&p)),
+                acl.client_config(&i.user),
+                "{}; {regenerate}",
+                p.display()
+            );
+        }
+    }
 }
