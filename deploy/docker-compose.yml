@@ -6,13 +6,14 @@
 #   deploy/build-image.sh
 #   docker-compose -f deploy/docker-compose.yml up        (or `docker compose …`)
 #
-# runs the paper scenario to its end and leaves report.json, trajectories.csv and
-# trajectories.png in $SOCIOFORM_OUT (default out/compose of the repository).
+# runs the paper scenario to its end and leaves report.json, trajectories.csv,
+# trajectories.png, timeseries.png and recording.mcap in $SOCIOFORM_OUT (default
+# out/compose of the repository).
 # Vision localization (vlm-server): add -f deploy/docker-compose.vision.yml.
 #
 # Settings (environment or deploy/.env):
 #   SOCIOFORM_IMAGE, SOCIOFORM_TAG   the image (socioform:latest)
-#   SOCIOFORM_SCENARIO               a file of deploy/scenarios (paper-fig10.toml)
+#   SOCIOFORM_SCENARIO               a file of deploy/scenarios with robots 1-4 (paper-fig10.toml)
 #   SOCIOFORM_TIME_SCALE             simulated seconds per wall second (1)
 #   SOCIOFORM_OUT                    the run's output directory on the host (../out/compose)
 #   SOCIOFORM_USER                   uid:gid that writes it (0:0)
