@@ -130,4 +130,105 @@ mod tests {
             .await
             .expect("a later clone does not see the stop");
     }
+
+    /// Set in the child process of the test below.
+    const FLAG_CHILD: &str = "SOCIOFORM_SHUTDOWN_FLAG_CHILD";
+
+    /// The child's side: hears signals by [`flag`], says when it listens and when
+    /// the first signal set the flag, then holds as a run writing its outputs
+    /// would, for up to a minute.
+    fn flag_child() {
+        let stop = flag().expect("listen");
+        println!("CHILD listening");
+        let deadline = std::time::Instant::now() + Duration::from_secs(60);
+        while !stop.load(Ordering::SeqCst) {
+            assert!(std::time::Instant::now() < deadline, "no first signal");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        println!("CHILD stopping");
+        while std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        println!("CHILD held a minute without a second signal");
+    }
+
+    #[test]
+    fn with_flag_the_first_signal_sets_it_and_a_second_ends_the_process_at_once() {
+        if std::env::var_os(FLAG_CHILD).is_some() {
+            flag_child();
+            return;
+        }
+        use std::io::BufRead;
+        let name = "shutdown::tests::with_flag_the_first_signal_sets_it_and_a_second_ends_the_process_at_once";
+        let mut child = std::process::Command::new(std::env::current_exe().expect("this test"))
+            .args([name, "--exact", "--nocapture", "--test-threads", "1"])
+            .env(FLAG_CHILD, "1")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("start the child");
+        let pid = child.id().to_string();
+        let kill = |sig: &str| {
+            let status = std::process::Command::new("kill")
+                .args([sig, &pid])
+                .status()
+                .expect("run kill");
+            assert!(status.success(), "kill {sig}: {status}");
+        };
+        // Each line the child prints, as it comes; its stdout closes when it ends.
+        let (tx, lines) = std::sync::mpsc::channel();
+        let stdout = child.stdout.take().expect("stdout");
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(Result::ok)
+            {
+                let _ = tx.send(line);
+            }
+        });
+        // The test harness may start the line with the test's name.
+        let wait_for = |what: &str| loop {
+            match lines.recv_timeout(Duration::from_secs(30)) {
+                Ok(l) if l.ends_with(what) => break,
+                Ok(_) => {}
+                Err(e) => panic!("the child did not print {what:?}: {e}"),
+            }
+        };
+        wait_for("CHILD listening");
+        kill("-INT");
+        wait_for("CHILD stopping");
+        kill("-TERM");
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        let status = loop {
+            if let Some(s) = child.try_wait().expect("try_wait") {
+                break s;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the child still runs 30 s after the second signal"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let mut err = String::new();
+        use std::io::Read;
+        let _ = child
+            .stderr
+            .take()
+            .expect("stderr")
+            .read_to_string(&mut err);
+        assert_eq!(
+            status.code(),
+            Some(130),
+            "the child ended with {status}: {err}"
+        );
+        assert!(
+            err.contains("a second signal: stopping at once"),
+            "the child did not say why it stopped: {err}"
+        );
+        // It held no longer than the second signal allowed.
+        assert!(
+            lines.try_iter().all(|l| !l.contains("held a minute")),
+            "the child held on past the second signal"
+        );
+    }
 }
