@@ -15,7 +15,6 @@
 //! is older than `cmd_timeout` stands, as its own safety layer would.
 
 use std::collections::HashMap;
-use std::fs;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -194,7 +193,7 @@ pub async fn run_live(
     mut opts: LiveOptions,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> anyhow::Result<Report> {
-    fs::create_dir_all(&opts.out).with_context(|| format!("create {}", opts.out.display()))?;
+    crate::run::prepare_out(&opts.out)?;
     let recording = crate::record::LiveRecording::start(
         &bus,
         &keys,

@@ -843,17 +843,21 @@ pub fn trajectories_png(plot: &TrajectoryPlot, path: &Path) -> Result<()> {
 /// `path`: a run stopped while it draws, however it stops, leaves either the
 /// whole new picture or none, never half of one.
 pub fn png_atomic(path: &Path, draw: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let name = path
-        .file_name()
-        .and_then(|n| n.to_str())
-        .with_context(|| format!("{} has no file name", path.display()))?;
-    let partial = path.with_file_name(format!(".{name}.partial.png"));
+    let partial =
+        partial_path(path).with_context(|| format!("{} has no file name", path.display()))?;
     let drawn = draw(&partial);
     if drawn.is_err() {
         let _ = std::fs::remove_file(&partial);
     }
     drawn?;
     crate::run::replace_durably(&partial, path)
+}
+
+/// The hidden file [`png_atomic`] draws `path` into; `None` for a path without a
+/// file name.
+pub fn partial_path(path: &Path) -> Option<std::path::PathBuf> {
+    let name = path.file_name()?.to_str()?;
+    Some(path.with_file_name(format!(".{name}.partial.png")))
 }
 
 fn draw_trajectories(plot: &TrajectoryPlot, path: &Path) -> Result<()> {

@@ -94,10 +94,38 @@ impl Drop for TrajectoryWriter {
 /// Writes `value` as pretty JSON to `path` through a temporary file and a rename,
 /// so a reader never sees half a file.
 pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
-    let tmp = path.with_extension("json.tmp");
+    let tmp = json_tmp(path);
     let text = serde_json::to_string_pretty(value)?;
     fs::write(&tmp, text + "\n").with_context(|| format!("write {}", tmp.display()))?;
     replace_durably(&tmp, path)
+}
+
+/// The temporary file [`write_json_atomic`] writes `path` through.
+fn json_tmp(path: &Path) -> PathBuf {
+    path.with_extension("json.tmp")
+}
+
+/// Creates the output directory `dir` and removes from it what a run stopped
+/// while it wrote (killed mid-draw) left of its outputs' temporary files: the
+/// hidden partial plots and report.json's temporary file. Nothing else in `dir`
+/// is touched.
+pub fn prepare_out(dir: &Path) -> anyhow::Result<()> {
+    fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
+    let leftovers = [
+        Some(json_tmp(&dir.join("report.json"))),
+        plot::partial_path(&dir.join("trajectories.png")),
+        plot::partial_path(&dir.join("timeseries.png")),
+    ];
+    for f in leftovers.into_iter().flatten() {
+        match fs::remove_file(&f) {
+            Ok(()) => {
+                tracing::info!(file = %f.display(), "removed what an earlier run left half written")
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("remove {}", f.display())),
+        }
+    }
+    Ok(())
 }
 
 /// Renames the finished file `tmp` to `path`, its bytes on the disk first and the
@@ -199,7 +227,7 @@ pub fn simulate_observed(
 
 /// Runs `scenario` to its end and writes the outputs into `opts.out`.
 pub fn run(scenario: Scenario, opts: &RunOptions) -> anyhow::Result<Report> {
-    fs::create_dir_all(&opts.out).with_context(|| format!("create {}", opts.out.display()))?;
+    prepare_out(&opts.out)?;
     let mut csv = TrajectoryWriter::create(&opts.out.join("trajectories.csv"))?;
     let mut samples: Samples = vec![Vec::new(); scenario.robots.len()];
     let bar = opts.progress.then(|| {
@@ -370,6 +398,41 @@ pub fn summary(r: &Report) -> String {
 mod tests {
     use super::*;
     use crate::vision::VisionScore;
+
+    #[test]
+    fn a_run_clears_what_a_killed_run_left_half_written_and_nothing_else() {
+        let dir =
+            std::env::temp_dir().join(format!("socioform-prepare-out-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        prepare_out(&dir).expect("a new directory");
+        let left = [
+            "report.json.tmp",
+            ".trajectories.png.partial.png",
+            ".timeseries.png.partial.png",
+        ];
+        let kept = [
+            "report.json",
+            "trajectories.png",
+            "notes.txt",
+            ".other.partial.png",
+        ];
+        for f in left.iter().chain(&kept) {
+            fs::write(dir.join(f), "x").expect("write");
+        }
+        prepare_out(&dir).expect("again");
+        for f in left {
+            assert!(!dir.join(f).exists(), "{f} left");
+        }
+        for f in kept {
+            assert!(dir.join(f).is_file(), "{f} removed");
+        }
+        // The names are those the writers use.
+        assert_eq!(
+            plot::partial_path(&dir.join("trajectories.png")),
+            Some(dir.join(".trajectories.png.partial.png"))
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
 
     /// The summary names the robots out of the camera's view and those in view
     /// that were not found, and says nothing of either when there were none.

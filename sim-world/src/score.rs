@@ -223,7 +223,7 @@ pub fn score(path: &Path, out: &Path, draw: bool) -> anyhow::Result<Report> {
     }
     let (scenario, mode, loc) = recorded_scenario(&rec)?;
     let r = rescore(scenario, &rec)?;
-    std::fs::create_dir_all(out).with_context(|| format!("create {}", out.display()))?;
+    crate::run::prepare_out(out)?;
     let report = r.recorder.report(&r.world, &mode, &loc);
     write_json_atomic(&out.join("report.json"), &report)?;
     if draw {
