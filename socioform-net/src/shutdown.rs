@@ -136,7 +136,7 @@ mod tests {
 
     /// The child's side: hears signals by [`flag`], says when it listens and when
     /// the first signal set the flag, then holds as a run writing its outputs
-    /// would, for up to a minute.
+    /// would, for a minute: longer than the test waits for it to end.
     fn flag_child() {
         let stop = flag().expect("listen");
         println!("CHILD listening");
@@ -149,7 +149,6 @@ mod tests {
         while std::time::Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(2));
         }
-        println!("CHILD held a minute without a second signal");
     }
 
     #[test]
@@ -160,14 +159,23 @@ mod tests {
         }
         use std::io::BufRead;
         let name = "shutdown::tests::with_flag_the_first_signal_sets_it_and_a_second_ends_the_process_at_once";
-        let mut child = std::process::Command::new(std::env::current_exe().expect("this test"))
+        /// Kills and reaps the child however the test ends.
+        struct Reap(std::process::Child);
+        impl Drop for Reap {
+            fn drop(&mut self) {
+                let _ = self.0.kill();
+                let _ = self.0.wait();
+            }
+        }
+        let child = std::process::Command::new(std::env::current_exe().expect("this test"))
             .args([name, "--exact", "--nocapture", "--test-threads", "1"])
             .env(FLAG_CHILD, "1")
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
             .spawn()
             .expect("start the child");
-        let pid = child.id().to_string();
+        let mut child = Reap(child);
+        let pid = child.0.id().to_string();
         let kill = |sig: &str| {
             let status = std::process::Command::new("kill")
                 .args([sig, &pid])
@@ -177,7 +185,7 @@ mod tests {
         };
         // Each line the child prints, as it comes; its stdout closes when it ends.
         let (tx, lines) = std::sync::mpsc::channel();
-        let stdout = child.stdout.take().expect("stdout");
+        let stdout = child.0.stdout.take().expect("stdout");
         std::thread::spawn(move || {
             for line in std::io::BufReader::new(stdout)
                 .lines()
@@ -200,7 +208,7 @@ mod tests {
         kill("-TERM");
         let deadline = std::time::Instant::now() + Duration::from_secs(30);
         let status = loop {
-            if let Some(s) = child.try_wait().expect("try_wait") {
+            if let Some(s) = child.0.try_wait().expect("try_wait") {
                 break s;
             }
             assert!(
@@ -212,6 +220,7 @@ mod tests {
         let mut err = String::new();
         use std::io::Read;
         let _ = child
+            .0
             .stderr
             .take()
             .expect("stderr")
@@ -224,11 +233,6 @@ mod tests {
         assert!(
             err.contains("a second signal: stopping at once"),
             "the child did not say why it stopped: {err}"
-        );
-        // It held no longer than the second signal allowed.
-        assert!(
-            lines.try_iter().all(|l| !l.contains("held a minute")),
-            "the child held on past the second signal"
         );
     }
 }
