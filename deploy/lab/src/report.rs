@@ -461,6 +461,8 @@ mod tests {
     #[test]
     fn a_report_from_an_earlier_run_or_broken_json_is_refused() {
         let dir = std::env::temp_dir().join(format!("lab-report-{}", std::process::id()));
+        // A directory left by a failed run of a process with the same pid.
+        let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("dir");
         let path = dir.join("report.json");
         let now = SystemTime::now();
