@@ -222,12 +222,14 @@ pub async fn run(
             }
         }
     }
+    // Counted now: a frame put while the sources stop is never waited for.
+    let superseded = latest.superseded();
     stop.store(true, Ordering::Relaxed);
     if let Some(r) = reader {
         let _ = tokio::task::spawn_blocking(move || r.join()).await;
     }
     let mut counts = pipeline.counts.clone();
-    counts.insert("superseded".into(), latest.superseded());
+    counts.insert("superseded".into(), superseded);
     let summary = Summary {
         counts,
         bad_input: bus.drops.snapshot(),
