@@ -137,14 +137,26 @@ pub fn replace_durably(tmp: &Path, path: &Path) -> anyhow::Result<()> {
         .with_context(|| format!("sync {}", tmp.display()))?;
     fs::rename(tmp, path)
         .with_context(|| format!("rename {} to {}", tmp.display(), path.display()))?;
-    // The directory's entry too; a file system that cannot sync a directory has
-    // nothing more to make durable.
+    // The directory's entry too. A file system that cannot sync a directory
+    // (EINVAL, ENOTSUP) has nothing more to make durable. Any other error is said,
+    // not returned: the file is whole and in place, only its entry may not be on
+    // the disk yet (a directory the process may write but not read, say).
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    if let Ok(d) = fs::File::open(dir) {
-        let _ = d.sync_all();
+    match fs::File::open(dir).and_then(|d| d.sync_all()) {
+        Ok(()) => {}
+        Err(e)
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::InvalidInput | std::io::ErrorKind::Unsupported
+            ) => {}
+        Err(e) => tracing::warn!(
+            dir = %dir.display(),
+            "{} is in place, but its directory could not be synced: {e}",
+            path.display()
+        ),
     }
     Ok(())
 }
