@@ -25,11 +25,7 @@ pub fn read(dir: &Path, not_before: SystemTime) -> Result<Value, String> {
     let path = dir.join("report.json");
     let meta = std::fs::metadata(&path)
         .map_err(|e| format!("no report: cannot read {}: {e}", path.display()))?;
-    // A little slack for file systems with coarse timestamps.
-    let not_before = not_before
-        .checked_sub(Duration::from_secs(2))
-        .unwrap_or(not_before);
-    if meta.modified().is_ok_and(|m| m < not_before) {
+    if left_from_earlier(&meta, not_before) {
         return Err(format!(
             "no report: {} is older than this run (left from an earlier one)",
             path.display()
@@ -38,6 +34,15 @@ pub fn read(dir: &Path, not_before: SystemTime) -> Result<Value, String> {
     let text = std::fs::read_to_string(&path)
         .map_err(|e| format!("no report: cannot read {}: {e}", path.display()))?;
     serde_json::from_str(&text).map_err(|e| format!("invalid report {}: {e}", path.display()))
+}
+
+/// Whether the file of `meta` was left by an earlier run: last written before
+/// `not_before`, less a little slack for file systems with coarse timestamps.
+fn left_from_earlier(meta: &std::fs::Metadata, not_before: SystemTime) -> bool {
+    let not_before = not_before
+        .checked_sub(Duration::from_secs(2))
+        .unwrap_or(not_before);
+    meta.modified().is_ok_and(|m| m < not_before)
 }
 
 fn num(v: &Value, pointer: &str) -> Option<f64> {
@@ -250,9 +255,9 @@ fn robot_frames(vis: &Value, key: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
-/// Which of sim-world's outputs are in `dir`, as a line.
-pub fn outputs_line(dir: &Path, not_before: SystemTime) -> String {
-    let missing = missing(dir, not_before);
+/// Which of sim-world's outputs are in `dir`, as a line, `missing` those that are
+/// not ([`missing`]).
+pub fn outputs_line(dir: &Path, missing: &[&str]) -> String {
     let mut line = format!(
         "outputs in {}: {}, lab.log",
         dir.display(),
@@ -265,16 +270,13 @@ pub fn outputs_line(dir: &Path, not_before: SystemTime) -> String {
 }
 
 /// The [`OUTPUTS`] not in `dir`, or left there by an earlier run (last written
-/// before `not_before`, with the slack [`read`] allows).
+/// before `not_before`, as [`read`] judges report.json).
 pub fn missing(dir: &Path, not_before: SystemTime) -> Vec<&'static str> {
-    let not_before = not_before
-        .checked_sub(Duration::from_secs(2))
-        .unwrap_or(not_before);
     OUTPUTS
         .iter()
         .copied()
         .filter(|f| match std::fs::metadata(dir.join(f)) {
-            Ok(m) => !m.is_file() || m.modified().is_ok_and(|t| t < not_before),
+            Ok(m) => !m.is_file() || left_from_earlier(&m, not_before),
             Err(_) => true,
         })
         .collect()
@@ -485,7 +487,7 @@ mod tests {
             .expect_err("stale")
             .contains("older than this run"));
         // The stale report.json counts as missing too.
-        assert!(outputs_line(&dir, now).ends_with(
+        assert!(outputs_line(&dir, &missing(&dir, now)).ends_with(
             "(missing: report.json, trajectories.csv, trajectories.png, timeseries.png, \
              recording.mcap)"
         ));
@@ -495,7 +497,7 @@ mod tests {
         }
         assert!(missing(&dir, now).is_empty());
         assert_eq!(
-            outputs_line(&dir, now),
+            outputs_line(&dir, &missing(&dir, now)),
             format!(
                 "outputs in {}: report.json, trajectories.csv, trajectories.png, \
                  timeseries.png, recording.mcap, lab.log",

@@ -232,7 +232,8 @@ pub fn up(args: UpArgs) -> ExitCode {
             false
         }
     };
-    sink.lab(&report::outputs_line(&args.out, started));
+    let missing = report::missing(&args.out, started);
+    sink.lab(&report::outputs_line(&args.out, &missing));
 
     let mut problems = if outcome.success() {
         Vec::new()
@@ -242,7 +243,6 @@ pub fn up(args: UpArgs) -> ExitCode {
     if !report_ok {
         problems.push("no usable report.json".into());
     }
-    let missing = report::missing(&args.out, started);
     if !missing.is_empty() {
         problems.push(format!("outputs missing: {}", missing.join(", ")));
     }
