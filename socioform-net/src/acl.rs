@@ -23,7 +23,7 @@
 //! it (no peer links around it), which their configurations say.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use serde_json::{json, Value};
@@ -208,18 +208,28 @@ impl LabAcl {
         let clients = dir.join("clients");
         std::fs::create_dir_all(&clients)
             .with_context(|| format!("create {}", clients.display()))?;
+        for (path, text) in self.files(ns, dir)? {
+            write_private(&path, &text)?;
+        }
+        Ok(())
+    }
+
+    /// The files [`LabAcl::write`] writes into `dir`, each path with its text.
+    fn files(&self, ns: &str, dir: &Path) -> anyhow::Result<Vec<(PathBuf, String)>> {
         let dict = dir.join("users.txt");
-        write_private(&dict, &self.dictionary())?;
         // As given: a relative `dir` gives a path relative to where the router runs.
-        let router = serde_json::to_string_pretty(&self.router_config(ns, &dict))?;
-        write_private(&dir.join("router.json5"), &(router + "\n"))?;
+        let router = serde_json::to_string_pretty(&self.router_config(ns, &dict))? + "\n";
+        let mut files = vec![
+            (dict, self.dictionary()),
+            (dir.join("router.json5"), router),
+        ];
         for i in &self.identities {
             if let Some(c) = self.client_config(&i.user) {
                 let text = serde_json::to_string_pretty(&c)? + "\n";
-                write_private(&clients.join(format!("{}.json5", i.user)), &text)?;
+                files.push((dir.join("clients").join(format!("{}.json5", i.user)), text));
             }
         }
-        Ok(())
+        Ok(files)
     }
 }
 
@@ -301,35 +311,22 @@ mod tests {
         }
         let regenerate = "regenerate it: socioform-acl --scenario \
                           deploy/scenarios/paper-fig10.toml --out deploy/acl/paper-fig10";
-        assert_eq!(acl.dictionary(), dictionary, "users.txt; {regenerate}");
-        let json = |p: &Path| -> Value {
-            serde_json::from_str(&read(p)).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-        };
-        assert_eq!(
-            json(&dir.join("router.json5")),
-            acl.router_config("socioform", &dir.join("users.txt")),
-            "router.json5; {regenerate}"
-        );
-        let mut clients: Vec<String> = std::fs::read_dir(root.join(dir).join("clients"))
+        let files = acl.files("socioform", dir).expect("files");
+        for (path, text) in &files {
+            assert_eq!(&read(path), text, "{}; {regenerate}", path.display());
+        }
+        // And no other client.
+        let mut clients: Vec<PathBuf> = std::fs::read_dir(root.join(dir).join("clients"))
             .expect("clients/")
-            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .map(|e| dir.join("clients").join(e.expect("entry").file_name()))
             .collect();
         clients.sort();
-        let mut wanted: Vec<String> = acl
-            .identities
-            .iter()
-            .map(|i| format!("{}.json5", i.user))
+        let mut wanted: Vec<PathBuf> = files
+            .into_iter()
+            .map(|(p, _)| p)
+            .filter(|p| p.starts_with(dir.join("clients")))
             .collect();
         wanted.sort();
         assert_eq!(clients, wanted, "clients/; {regenerate}");
-        for i in &acl.identities {
-            let p = dir.join("clients").join(format!("{}.json5", i.user));
-            assert_eq!(
-                Some(json(&p)),
-                acl.client_config(&i.user),
-                "{}; {regenerate}",
-                p.display()
-            );
-        }
     }
 }
